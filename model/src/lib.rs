@@ -1,0 +1,30 @@
+//! `lantern-model`: optics (grids, apertures, Zernike bases, Fraunhofer propagation, PSF,
+//! Strehl), step-index fibre LP modes, and the photonic-lantern forward model with exact
+//! derivatives.
+
+pub mod aperture;
+pub mod array_io;
+pub mod dense;
+pub mod error;
+pub mod fibre_modes;
+pub mod fraunhofer;
+pub mod grid;
+pub mod ideal_lantern;
+pub mod injection;
+pub mod input_basis;
+pub mod lantern_model;
+pub mod lantern_optics;
+pub mod model_file;
+pub mod port_kernels;
+pub mod propagation;
+pub mod psf;
+pub mod simd;
+pub mod sincos;
+pub mod zernike;
+
+pub use error::{ModelError, Result};
+pub use grid::Grid;
+pub use injection::Injection;
+pub use lantern_model::{LanternModel, Workspace};
+pub use lantern_optics::LanternOptics;
+pub use num_complex::Complex64 as C64;

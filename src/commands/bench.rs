@@ -1,0 +1,155 @@
+//! `lantern bench`: medians of the hot paths on one core, each with a baseline timed in the same
+//! run, so that a ratio survives a noisy shared machine.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use clap::Args;
+use lantern_model::Injection;
+
+use crate::cli_error::CliError;
+use crate::commands::model::build_ideal;
+
+#[derive(Args)]
+pub struct BenchArgs {
+    /// Timing samples per path (the median is reported).
+    #[arg(long, default_value_t = 31)]
+    samples: usize,
+    /// Pupil pixels across the diameter.
+    #[arg(long, default_value_t = 60)]
+    pupil_pixels: usize,
+    /// Number of sensed modes.
+    #[arg(long, default_value_t = 9)]
+    modes: usize,
+}
+
+/// Median time per call in microseconds: each sample times enough calls to last about 2 ms.
+fn median_us(samples: usize, mut f: impl FnMut()) -> f64 {
+    let start = Instant::now();
+    f();
+    let once = start.elapsed().as_secs_f64().max(1e-7);
+    let calls = ((2e-3 / once).ceil() as usize).clamp(1, 100_000);
+    let mut times: Vec<f64> = (0..samples.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..calls {
+                f();
+            }
+            t.elapsed().as_secs_f64() * 1e6 / calls as f64
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+struct Row {
+    path: &'static str,
+    ours: f64,
+    baseline_name: &'static str,
+    baseline: f64,
+}
+
+pub fn run(args: &BenchArgs) -> Result<(), CliError> {
+    let injection = Injection {
+        pupil_pixels: args.pupil_pixels,
+        ..Injection::default()
+    };
+    let built = build_ideal(injection, args.modes, 1)?;
+    let (model, optics) = (&built.model, &built.optics);
+    let (n, m) = (model.n_ports(), model.n_modes());
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .map_err(|e| CliError::Usage(e.to_string()))?;
+    let c: Vec<f64> = (0..m).map(|i| 0.3 * ((i as f64 + 1.0) * 1.7).sin()).collect();
+    let rows = pool.install(|| {
+        let mut ws = model.workspace();
+        let mut y = vec![0.0; n];
+        let mut j = vec![0.0; n * m];
+        let intensities = median_us(args.samples, || model.intensities_into(black_box(&c), &mut y, &mut ws));
+        let chain = median_us(args.samples, || {
+            black_box(optics.intensities(black_box(&c)));
+        });
+        let jacobian = median_us(args.samples, || {
+            model.jacobian_into(black_box(&c), &mut y, &mut j, &mut ws)
+        });
+        // Baseline: the central-difference Jacobian through the same fast intensities.
+        let mut plus = c.clone();
+        let mut yp = vec![0.0; n];
+        let mut ym = vec![0.0; n];
+        let finite_difference = median_us(args.samples, || {
+            for k in 0..m {
+                plus[k] += 1e-6;
+                model.intensities_into(&plus, &mut yp, &mut ws);
+                plus[k] -= 2e-6;
+                model.intensities_into(&plus, &mut ym, &mut ws);
+                plus[k] += 1e-6;
+                for i in 0..n {
+                    j[i * m + k] = (yp[i] - ym[i]) / 2e-6;
+                }
+            }
+            black_box(&j);
+        });
+        let weights = vec![1.0; n];
+        let measured = y.clone();
+        let gradient = median_us(args.samples, || {
+            black_box(model.misfit_gradient(black_box(&c), &measured, &weights, &mut ws));
+        });
+        // Baseline: the misfit's gradient by central differences.
+        let misfit = |c: &[f64], ws: &mut lantern_model::Workspace, y: &mut [f64]| -> f64 {
+            model.intensities_into(c, y, ws);
+            y.iter().zip(&measured).map(|(a, b)| 0.5 * (a - b) * (a - b)).sum()
+        };
+        let mut g = vec![0.0; m];
+        let gradient_fd = median_us(args.samples, || {
+            for k in 0..m {
+                plus[k] += 1e-6;
+                let up = misfit(&plus, &mut ws, &mut yp);
+                plus[k] -= 2e-6;
+                let down = misfit(&plus, &mut ws, &mut ym);
+                plus[k] += 1e-6;
+                g[k] = (up - down) / 2e-6;
+            }
+            black_box(&g);
+        });
+        vec![
+            Row {
+                path: "intensities",
+                ours: intensities,
+                baseline_name: "uncollapsed chain (MFT + basis overlaps)",
+                baseline: chain,
+            },
+            Row {
+                path: "jacobian (exact)",
+                ours: jacobian,
+                baseline_name: "central differences, 2M intensities",
+                baseline: finite_difference,
+            },
+            Row {
+                path: "misfit and its gradient",
+                ours: gradient,
+                baseline_name: "central differences, 2M misfits",
+                baseline: gradient_fd,
+            },
+        ]
+    });
+    println!(
+        "N = {n}, M = {m}, P = {} ({} active pixels), one thread, median of {} samples",
+        model.pupil_pixels(),
+        model.active_pixels(),
+        args.samples
+    );
+    println!("| path | per frame (us) | baseline | baseline (us) | speed-up |");
+    println!("|---|---|---|---|---|");
+    for r in rows {
+        println!(
+            "| {} | {:.2} | {} | {:.2} | {:.1}x |",
+            r.path,
+            r.ours,
+            r.baseline_name,
+            r.baseline,
+            r.baseline / r.ours
+        );
+    }
+    Ok(())
+}

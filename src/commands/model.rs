@@ -1,0 +1,176 @@
+//! `lantern model build | eval | info`.
+
+use std::path::{Path, PathBuf};
+
+use clap::Subcommand;
+use lantern_model::array_io::{Array, read_npy, write_npy};
+use lantern_model::dense::singular_values;
+use lantern_model::ideal_lantern::IdealLanternSpec;
+use lantern_model::model_file::{load_model, save_model};
+use lantern_model::{Injection, LanternModel, LanternOptics};
+
+use crate::cli_error::CliError;
+use crate::model_card::ModelCard;
+
+#[derive(Subcommand)]
+pub enum ModelCommand {
+    /// Build the paper's lantern on the paper's injection (f/6.5, 1.55 um, D = 10 m).
+    Build {
+        /// Source of the input basis: `ideal` (LP modes of the entrance mixed by a random unitary).
+        #[arg(long, default_value = "ideal")]
+        basis: String,
+        /// Pupil pixels across the diameter.
+        #[arg(long, default_value_t = 60)]
+        pupil_pixels: usize,
+        /// Number of sensed Zernike modes, Noll 2..=(modes + 1).
+        #[arg(long, default_value_t = 9)]
+        modes: usize,
+        /// Seed of the ideal lantern's random unitary.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output lantern-model file (.npz); a model card (.json) is written beside it.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Port intensities float64 [S, N] of modal coefficients float64 [S, M].
+    Eval {
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long)]
+        coefficients: PathBuf,
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Print N, M, P, the flat-wavefront throughput and the Jacobian's singular values at flat.
+    Info {
+        /// A lantern-model file (.npz).
+        model: PathBuf,
+    },
+}
+
+/// A lantern built from a basis source: the physical chain, its collapsed model, its card.
+pub struct BuiltLantern {
+    pub optics: LanternOptics,
+    pub model: LanternModel,
+    pub card: ModelCard,
+}
+
+/// Builds the paper's ideal lantern with `modes` sensed modes (Noll 2..).
+pub fn build_ideal(injection: Injection, modes: usize, seed: u64) -> Result<BuiltLantern, CliError> {
+    if modes == 0 {
+        return Err(CliError::Usage("--modes must be at least 1".into()));
+    }
+    let injection = injection.validated()?;
+    let spec = IdealLanternSpec::default();
+    let lantern = spec.build(injection.wavelength_m * 1e6, seed)?;
+    let nolls: Vec<usize> = (2..2 + modes).collect();
+    let card = ModelCard::ideal(&spec, &lantern, &injection, &nolls, seed);
+    let optics = LanternOptics::new(injection, &nolls, lantern.basis, lantern.propagation)?;
+    let model = optics.collapse()?;
+    Ok(BuiltLantern { optics, model, card })
+}
+
+/// Writes a model and its card.
+pub fn save_with_card(model: &LanternModel, card: &ModelCard, path: &Path) -> Result<(), CliError> {
+    save_model(model, path)?;
+    card.save_beside(path)
+}
+
+pub fn run(command: ModelCommand) -> Result<(), CliError> {
+    match command {
+        ModelCommand::Build {
+            basis,
+            pupil_pixels,
+            modes,
+            seed,
+            out,
+        } => {
+            if basis != "ideal" {
+                return Err(CliError::Usage(format!(
+                    "--basis {basis}: unknown basis source (expected `ideal`; beam-propagated basis files come with `lantern bpm`)"
+                )));
+            }
+            let injection = Injection {
+                pupil_pixels,
+                ..Injection::default()
+            };
+            let built = build_ideal(injection, modes, seed)?;
+            save_with_card(&built.model, &built.card, &out)?;
+            println!(
+                "wrote {} (N = {}, M = {}, P = {}, flat throughput {:.4})",
+                out.display(),
+                built.model.n_ports(),
+                built.model.n_modes(),
+                built.model.pupil_pixels(),
+                built.model.flat_throughput()
+            );
+            Ok(())
+        }
+        ModelCommand::Eval {
+            model,
+            coefficients,
+            out,
+        } => {
+            let lantern = load_model(&model)?;
+            let (s, c) = read_coefficients(&coefficients, lantern.n_modes())?;
+            let y = lantern.intensities_batch(&c);
+            write_npy(&out, &[s, lantern.n_ports()], &y)?;
+            println!("wrote {} ({s} x {} port intensities)", out.display(), lantern.n_ports());
+            Ok(())
+        }
+        ModelCommand::Info { model } => {
+            let lantern = load_model(&model)?;
+            print!("{}", describe_model(&model, &lantern));
+            Ok(())
+        }
+    }
+}
+
+/// Reads coefficients float64 [S, M] (or one vector [M]) for a model of `m` modes.
+pub fn read_coefficients(path: &Path, m: usize) -> Result<(usize, Vec<f64>), CliError> {
+    let origin = path.display().to_string();
+    let array: Array<f64> = read_npy(path, "coefficients")?;
+    if array.shape.len() == 1 {
+        array.require_shape(&origin, "coefficients", &[Some(m)])?;
+    } else {
+        array.require_shape(&origin, "coefficients", &[None, Some(m)])?;
+    }
+    array.require_finite(&origin, "coefficients")?;
+    let s = if array.shape.len() == 1 { 1 } else { array.shape[0] };
+    Ok((s, array.data))
+}
+
+/// Singular values of the Jacobian at flat (per radian), descending.
+pub fn flat_jacobian_singular_values(model: &LanternModel) -> Vec<f64> {
+    let (_, j) = model.jacobian(&vec![0.0; model.n_modes()]);
+    singular_values(&j, model.n_ports(), model.n_modes())
+}
+
+/// The text `lantern model info` prints.
+pub fn describe_model(path: &Path, model: &LanternModel) -> String {
+    let s = flat_jacobian_singular_values(model);
+    let condition = s.first().copied().unwrap_or(0.0) / s.last().copied().unwrap_or(f64::NAN);
+    let mut text = format!("lantern model {}\n", path.display());
+    text += &format!(
+        "  N = {} ports, M = {} modes, P = {} pupil pixels ({} inside the aperture)\n",
+        model.n_ports(),
+        model.n_modes(),
+        model.pupil_pixels(),
+        model.active_pixels()
+    );
+    if let Some(w) = model.wavelength_m() {
+        text += &format!("  wavelength: {:.4} um\n", w * 1e6);
+    }
+    text += &format!(
+        "  flat-wavefront throughput: {:.6} (sum of the port intensities)\n",
+        model.flat_throughput()
+    );
+    let values: Vec<String> = s.iter().map(|v| format!("{v:.4e}")).collect();
+    text += &format!("  Jacobian at flat, singular values (per rad): {}\n", values.join(" "));
+    text += &format!("  Jacobian condition number: {condition:.3}\n");
+    match ModelCard::load_beside(path) {
+        Some(card) => text += &format!("  basis: {}\n", card.describe()),
+        None => text += "  basis: unknown (no model card beside the file)\n",
+    }
+    text
+}

@@ -1,0 +1,321 @@
+//! End to end through the binary: `lantern model build | eval | info` and `lantern paper`, the
+//! files read back with a NumPy-format reader, and bad input refused in one line.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use npyz::npz::NpzArchive;
+use npyz::{NpyFile, WriterBuilder};
+
+fn lantern(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_lantern"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("lantern-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn write_f64(path: &Path, shape: &[u64], data: &[f64]) {
+    let mut w = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(shape)
+        .writer(std::fs::File::create(path).unwrap())
+        .begin_nd()
+        .unwrap();
+    w.extend(data.iter().copied()).unwrap();
+    w.finish().unwrap();
+}
+
+fn read_f64(path: &Path) -> (Vec<u64>, Vec<f64>) {
+    let npy = NpyFile::new(std::fs::File::open(path).unwrap()).unwrap();
+    let shape = npy.shape().to_vec();
+    (shape, npy.into_vec().unwrap())
+}
+
+/// One line on stderr, a plain failure exit (not a panic), naming what is given.
+fn assert_refused(out: &Output, needles: &[&str]) {
+    assert_eq!(
+        out.status.code(),
+        Some(1),
+        "stderr: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
+    for n in needles {
+        assert!(err.contains(n), "`{err}` should mention `{n}`");
+    }
+}
+
+#[test]
+fn build_eval_info_round_trip() {
+    let dir = scratch("model");
+    let model = dir.join("paper.npz");
+    let out = lantern(&[
+        "model",
+        "build",
+        "--basis",
+        "ideal",
+        "--pupil-pixels",
+        "40",
+        "--modes",
+        "9",
+        "--seed",
+        "3",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    // design.md's format, read with nothing but a NumPy reader.
+    let mut npz = NpzArchive::open(&model).unwrap();
+    let mut names: Vec<String> = npz.array_names().map(String::from).collect();
+    names.sort();
+    assert_eq!(names, ["modes", "pupil_amplitude", "to_ports", "wavelength_m"]);
+    let check = |npz: &mut NpzArchive<_>, name: &str, descr: &str, shape: &[u64]| {
+        let a = npz.by_name(name).unwrap().unwrap();
+        assert_eq!(a.dtype().descr(), descr, "{name}");
+        assert_eq!(a.shape(), shape, "{name}");
+        assert_eq!(a.order(), npyz::Order::C, "{name}");
+    };
+    check(&mut npz, "pupil_amplitude", "'<f8'", &[40, 40]);
+    check(&mut npz, "modes", "'<f8'", &[9, 40, 40]);
+    check(&mut npz, "to_ports", "'<c16'", &[19, 1600]);
+    check(&mut npz, "wavelength_m", "'<f8'", &[]);
+
+    // Intensities of flat and of a focus term, through the binary and through the formula of
+    // design.md evaluated here on the raw arrays.
+    let amplitude: Vec<f64> = npz.by_name("pupil_amplitude").unwrap().unwrap().into_vec().unwrap();
+    let modes: Vec<f64> = npz.by_name("modes").unwrap().unwrap().into_vec().unwrap();
+    let to_ports: Vec<num_complex::Complex64> = npz.by_name("to_ports").unwrap().unwrap().into_vec().unwrap();
+    let coefficients = [0.0; 9]
+        .into_iter()
+        .chain([0.0, 0.0, 0.3, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+        .collect::<Vec<f64>>();
+    let c_path = dir.join("c.npy");
+    write_f64(&c_path, &[2, 9], &coefficients);
+    let y_path = dir.join("y.npy");
+    let out = lantern(&[
+        "model",
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--coefficients",
+        c_path.to_str().unwrap(),
+        "--out",
+        y_path.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (shape, y) = read_f64(&y_path);
+    assert_eq!(shape, [2, 19]);
+    for s in 0..2 {
+        let c = &coefficients[s * 9..(s + 1) * 9];
+        for n in 0..19 {
+            let v: num_complex::Complex64 = (0..1600)
+                .map(|p| {
+                    let phase: f64 = (0..9).map(|m| c[m] * modes[m * 1600 + p]).sum();
+                    to_ports[n * 1600 + p] * num_complex::Complex64::from_polar(amplitude[p], phase)
+                })
+                .sum();
+            assert!((y[s * 19 + n] - v.norm_sqr()).abs() < 1e-13, "sample {s} port {n}");
+        }
+    }
+    let flat_sum: f64 = y[..19].iter().sum();
+    assert!(flat_sum < 1.0 && flat_sum > 0.8);
+
+    let out = lantern(&["model", "info", model.to_str().unwrap()]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    for needle in [
+        "N = 19 ports",
+        "M = 9 modes",
+        "P = 40",
+        &format!("{flat_sum:.6}"),
+        "singular values",
+        "kept the 19 with the highest effective index",
+        "guides 23 LP modes",
+    ] {
+        assert!(text.contains(needle), "info lacks `{needle}`:\n{text}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_input_is_refused_in_one_line() {
+    let dir = scratch("bad");
+    let model = dir.join("m.npz");
+    assert!(
+        lantern(&[
+            "model",
+            "build",
+            "--pupil-pixels",
+            "24",
+            "--out",
+            model.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    let m = model.to_str().unwrap();
+    let y = dir.join("y.npy");
+    let y = y.to_str().unwrap();
+
+    let missing = dir.join("nothing.npy");
+    assert_refused(
+        &lantern(&[
+            "model",
+            "eval",
+            "--model",
+            m,
+            "--coefficients",
+            missing.to_str().unwrap(),
+            "--out",
+            y,
+        ]),
+        &["nothing.npy"],
+    );
+    assert_refused(
+        &lantern(&["model", "info", dir.join("absent.npz").to_str().unwrap()]),
+        &["absent.npz"],
+    );
+
+    let wrong_m = dir.join("wrong_m.npy");
+    write_f64(&wrong_m, &[3, 8], &[0.0; 24]);
+    assert_refused(
+        &lantern(&[
+            "model",
+            "eval",
+            "--model",
+            m,
+            "--coefficients",
+            wrong_m.to_str().unwrap(),
+            "--out",
+            y,
+        ]),
+        &["wrong_m.npy", "coefficients", "[3, 8]", "[S, 9]"],
+    );
+
+    let nan = dir.join("nan.npy");
+    write_f64(&nan, &[1, 9], &[0.0, 0.1, f64::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+    assert_refused(
+        &lantern(&[
+            "model",
+            "eval",
+            "--model",
+            m,
+            "--coefficients",
+            nan.to_str().unwrap(),
+            "--out",
+            y,
+        ]),
+        &["nan.npy", "non-finite", "index 2"],
+    );
+
+    let single = dir.join("f32.npy");
+    let mut w = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(&[1, 9])
+        .writer(std::fs::File::create(&single).unwrap())
+        .begin_nd()
+        .unwrap();
+    w.extend([0.0f32; 9]).unwrap();
+    w.finish().unwrap();
+    assert_refused(
+        &lantern(&[
+            "model",
+            "eval",
+            "--model",
+            m,
+            "--coefficients",
+            single.to_str().unwrap(),
+            "--out",
+            y,
+        ]),
+        &["f32.npy", "float64", "<f4"],
+    );
+
+    // A model file missing an array, and one with the wrong shape.
+    let broken = dir.join("broken.npz");
+    {
+        let mut npz = npyz::npz::NpzWriter::create(&broken).unwrap();
+        let mut w = npz
+            .array::<f64>("pupil_amplitude", Default::default())
+            .unwrap()
+            .default_dtype()
+            .shape(&[4, 4])
+            .begin_nd()
+            .unwrap();
+        w.extend([1.0; 16]).unwrap();
+        w.finish().unwrap();
+        let mut w = npz
+            .array::<f64>("modes", Default::default())
+            .unwrap()
+            .default_dtype()
+            .shape(&[2, 4, 5])
+            .begin_nd()
+            .unwrap();
+        w.extend([0.0; 40]).unwrap();
+        w.finish().unwrap();
+    }
+    assert_refused(
+        &lantern(&["model", "info", broken.to_str().unwrap()]),
+        &["broken.npz", "modes", "[2, 4, 5]"],
+    );
+    assert_refused(
+        &lantern(&[
+            "model",
+            "build",
+            "--modes",
+            "0",
+            "--out",
+            dir.join("x.npz").to_str().unwrap(),
+        ]),
+        &["--modes"],
+    );
+    assert_refused(
+        &lantern(&[
+            "model",
+            "build",
+            "--basis",
+            "bpm-output.npz",
+            "--out",
+            dir.join("x.npz").to_str().unwrap(),
+        ]),
+        &["bpm-output.npz"],
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn paper_job_writes_its_report_and_figures() {
+    let dir = scratch("paper");
+    let out = lantern(&["paper", "--out", dir.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in [
+        "report.md",
+        "summary.json",
+        "lantern_model.npz",
+        "lantern_model.json",
+        "psf_flat.png",
+        "ports_flat.png",
+        "lantern_basis.png",
+        "jacobian_singular_values.png",
+    ] {
+        let meta = std::fs::metadata(dir.join(f)).unwrap_or_else(|_| panic!("{f} missing"));
+        assert!(meta.len() > 100, "{f} is empty");
+    }
+    let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
+    assert!(report.contains("## Lantern model") && report.contains("![flat PSF](psf_flat.png)"));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let lantern_stage = &summary["Lantern model"];
+    assert_eq!(lantern_stage["ports"], 19);
+    assert_eq!(lantern_stage["jacobian_singular_values"].as_array().unwrap().len(), 9);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
