@@ -41,6 +41,8 @@ enum Command {
         #[arg(long, default_value_t = 1)]
         seed: u64,
     },
+    /// A lantern's input basis by beam propagation (each port's LP01 back to the entrance).
+    Bpm(commands::bpm::BpmArgs),
     /// Time the hot paths on one core, each against a baseline measured in the same run.
     Bench(commands::bench::BenchArgs),
 }
@@ -49,6 +51,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Model { command } => commands::model::run(command),
         Command::Paper { out, seed } => paper::run(&out, seed),
+        Command::Bpm(args) => commands::bpm::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
     }
 }

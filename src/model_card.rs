@@ -61,6 +61,21 @@ impl ModelCard {
         }
     }
 
+    /// The card of a model built from a basis file.
+    pub fn from_file(path: &Path, injection: &Injection, nolls: &[usize]) -> Self {
+        Self {
+            basis: format!("file {}", path.display()),
+            seed: 0,
+            injection: *injection,
+            ideal_lantern: None,
+            entrance_v_number: None,
+            guided_modes: None,
+            kept_modes: Vec::new(),
+            dropped_modes: Vec::new(),
+            noll_modes: nolls.to_vec(),
+        }
+    }
+
     /// The card's path for a model file: `model.npz` -> `model.json`.
     pub fn path_for(model: &Path) -> PathBuf {
         model.with_extension("json")
@@ -94,7 +109,7 @@ impl ModelCard {
                     labels(&self.dropped_modes)
                 }
             ),
-            _ => format!("{} basis (seed {})", self.basis, self.seed),
+            _ => format!("{} (propagation matrix: the identity)", self.basis),
         }
     }
 }

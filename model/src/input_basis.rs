@@ -93,16 +93,28 @@ impl InputBasis {
         g
     }
 
-    /// Symmetric (Lowdin) orthonormalisation `B' = G^{-1/2} B`: the orthonormal basis closest to
-    /// the given fields. Refused if the fields are nearly dependent on this grid.
-    pub fn orthonormalised(&self) -> Result<Self> {
+    /// Eigenvalues (ascending) and eigenvectors of the Gram matrix.
+    fn gram_eigen(&self) -> Result<(Vec<f64>, Mat<C64>)> {
         let n = self.len();
         let g = self.gram();
         let gram = Mat::<C64>::from_fn(n, n, |i, j| g[i * n + j]);
         let eig = gram
             .self_adjoint_eigen(Side::Lower)
             .map_err(|e| ModelError::Physics(format!("eigen-decomposition of the basis Gram matrix failed: {e:?}")))?;
-        let values: Vec<f64> = (0..n).map(|i| eig.S()[i].re).collect();
+        Ok(((0..n).map(|i| eig.S()[i].re).collect(), eig.U().to_owned()))
+    }
+
+    /// Eigenvalues of the Gram matrix, ascending: the powers the basis holds along its principal
+    /// directions (all 1 for an orthonormal basis).
+    pub fn gram_eigenvalues(&self) -> Result<Vec<f64>> {
+        Ok(self.gram_eigen()?.0)
+    }
+
+    /// Symmetric (Lowdin) orthonormalisation `B' = G^{-1/2} B`: the orthonormal basis closest to
+    /// the given fields. Refused if the fields are nearly dependent on this grid.
+    pub fn orthonormalised(&self) -> Result<Self> {
+        let n = self.len();
+        let (values, u) = self.gram_eigen()?;
         let largest = values.iter().copied().fold(0.0, f64::max);
         let smallest = values.iter().copied().fold(f64::INFINITY, f64::min);
         if smallest.is_nan() || smallest <= 1e-10 * largest {
@@ -110,7 +122,6 @@ impl InputBasis {
                 "the {n} basis fields are linearly dependent on this focal window (Gram eigenvalues {smallest:.3e} .. {largest:.3e})"
             )));
         }
-        let u = eig.U();
         // b'_k = sum_l X_kl b_l with X = (G^{-1/2})^T, so that conj(X) G X^T = I.
         let mut fields = vec![C64::default(); self.fields.len()];
         for k in 0..n {

@@ -4,6 +4,8 @@
 
 pub mod aperture;
 pub mod array_io;
+pub mod bpm;
+pub mod bpm_basis;
 pub mod dense;
 pub mod error;
 pub mod fibre_modes;
@@ -12,6 +14,7 @@ pub mod grid;
 pub mod ideal_lantern;
 pub mod injection;
 pub mod input_basis;
+pub mod lantern_geometry;
 pub mod lantern_model;
 pub mod lantern_optics;
 pub mod model_file;

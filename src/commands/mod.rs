@@ -1,4 +1,5 @@
 //! One module a subcommand.
 
 pub mod bench;
+pub mod bpm;
 pub mod model;

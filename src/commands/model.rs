@@ -4,6 +4,7 @@ use std::path::{Path, PathBuf};
 
 use clap::Subcommand;
 use lantern_model::array_io::{Array, read_npy, write_npy};
+use lantern_model::bpm_basis::load_basis;
 use lantern_model::dense::singular_values;
 use lantern_model::ideal_lantern::IdealLanternSpec;
 use lantern_model::model_file::{load_model, save_model};
@@ -16,7 +17,8 @@ use crate::model_card::ModelCard;
 pub enum ModelCommand {
     /// Build the paper's lantern on the paper's injection (f/6.5, 1.55 um, D = 10 m).
     Build {
-        /// Source of the input basis: `ideal` (LP modes of the entrance mixed by a random unitary).
+        /// Source of the input basis: `ideal` (LP modes of the entrance mixed by a random unitary)
+        /// or a basis file from `lantern bpm`.
         #[arg(long, default_value = "ideal")]
         basis: String,
         /// Pupil pixels across the diameter.
@@ -70,6 +72,25 @@ pub fn build_ideal(injection: Injection, modes: usize, seed: u64) -> Result<Buil
     Ok(BuiltLantern { optics, model, card })
 }
 
+/// Builds a lantern model from a basis file (`lantern bpm`), the propagation matrix the identity.
+pub fn build_from_basis_file(injection: Injection, modes: usize, path: &Path) -> Result<BuiltLantern, CliError> {
+    if modes == 0 {
+        return Err(CliError::Usage("--modes must be at least 1".into()));
+    }
+    let injection = injection.validated()?;
+    let basis = load_basis(path)?;
+    let n = basis.len();
+    let mut identity = vec![lantern_model::C64::default(); n * n];
+    for i in 0..n {
+        identity[i * n + i] = lantern_model::C64::new(1.0, 0.0);
+    }
+    let nolls: Vec<usize> = (2..2 + modes).collect();
+    let card = ModelCard::from_file(path, &injection, &nolls);
+    let optics = LanternOptics::new(injection, &nolls, basis, identity)?;
+    let model = optics.collapse()?;
+    Ok(BuiltLantern { optics, model, card })
+}
+
 /// Writes a model and its card.
 pub fn save_with_card(model: &LanternModel, card: &ModelCard, path: &Path) -> Result<(), CliError> {
     save_model(model, path)?;
@@ -85,16 +106,15 @@ pub fn run(command: ModelCommand) -> Result<(), CliError> {
             seed,
             out,
         } => {
-            if basis != "ideal" {
-                return Err(CliError::Usage(format!(
-                    "--basis {basis}: unknown basis source (expected `ideal`; beam-propagated basis files come with `lantern bpm`)"
-                )));
-            }
             let injection = Injection {
                 pupil_pixels,
                 ..Injection::default()
             };
-            let built = build_ideal(injection, modes, seed)?;
+            let built = if basis == "ideal" {
+                build_ideal(injection, modes, seed)?
+            } else {
+                build_from_basis_file(injection, modes, Path::new(&basis))?
+            };
             save_with_card(&built.model, &built.card, &out)?;
             println!(
                 "wrote {} (N = {}, M = {}, P = {}, flat throughput {:.4})",

@@ -1,0 +1,335 @@
+//! Scalar paraxial finite-difference beam propagation (FD-BPM) for z-varying index profiles.
+//!
+//! The envelope `psi` of `E = psi exp(i k0 n0 z)` obeys `d psi / dz = (A_x + A_y) psi` with
+//! `A_x = i / (2 k0 n0) [d2/dx2 + V / 2]`, `A_y` likewise in y, `V = k0^2 (n^2 - n0^2)`. A step of
+//! `dz` is Crank-Nicolson with the Peaceman-Rachford ADI split (Hadley 1992), `n^2` at the step's
+//! midpoint: `(1 - X) psi* = (1 + Y) psi`, `(1 - Y) psi' = (1 + X) psi*` with `X = dz/2 A_x`,
+//! `Y = dz/2 A_y`, tridiagonal solves along x, then along y. Its splitting error is proportional
+//! to the change of `psi` over the step, so fields close to modes at the reference index are
+//! carried almost exactly at large steps. Each half is a Cayley transform of a skew-Hermitian
+//! operator, so without absorbing layers the scheme keeps `|(1 + Y) psi|` exactly and power
+//! cannot grow without bound; the power itself is conserved only to O(dz^2) (see BENCHMARKS.md
+//! for the measured budget). Perfectly matched layers are complex coordinate stretches
+//! `s = 1 + i sigma (depth / width)^2` over the outer cells of each side.
+//!
+//! Fields are stored as separate real and imaginary planes, row-major `[y][x]`; the x solves run
+//! on the transposed planes, so every sweep is a vector operation over whole rows.
+
+use num_complex::Complex64 as C64;
+
+use crate::error::{ModelError, Result, require_positive};
+use crate::grid::Grid;
+
+/// Grid and step of a BPM run. Lengths in micrometres.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct BpmSettings {
+    pub dx_um: f64,
+    pub dz_um: f64,
+    pub width_um: f64,
+    /// Absorbing cells on each side (inside the width).
+    pub pml_cells: usize,
+    /// Peak of the PML stretch `sigma` (dimensionless).
+    pub pml_strength: f64,
+}
+
+impl Default for BpmSettings {
+    /// The paper's grid: 1 um, dz = 50 um, 512 um wide, 8 PML cells a side.
+    fn default() -> Self {
+        Self {
+            dx_um: 1.0,
+            dz_um: 50.0,
+            width_um: 512.0,
+            pml_cells: 8,
+            pml_strength: 1.2,
+        }
+    }
+}
+
+impl BpmSettings {
+    /// The cell-centred square grid of this run.
+    pub fn grid(&self) -> Result<Grid> {
+        require_positive("dx_um", self.dx_um)?;
+        require_positive("dz_um", self.dz_um)?;
+        require_positive("width_um", self.width_um)?;
+        let n = (self.width_um / self.dx_um).round() as usize;
+        if n < 2 * self.pml_cells + 8 {
+            return Err(ModelError::Parameter {
+                name: "width_um",
+                value: self.width_um,
+                expected: format!("at least {} pixels of {} um beyond the PML", 8, self.dx_um),
+            });
+        }
+        Ok(Grid::cell_centred(n, n as f64 * self.dx_um))
+    }
+}
+
+/// The PML-stretched second difference along one axis,
+/// `D psi_i = l_i psi_{i-1} + d_i psi_i + u_i psi_{i+1}`.
+#[derive(Debug, Clone)]
+struct Axis {
+    lower: Vec<C64>,
+    diag: Vec<C64>,
+    upper: Vec<C64>,
+}
+
+impl Axis {
+    fn new(n: usize, dx: f64, pml_cells: usize, strength: f64) -> Self {
+        // Stretch at integer (i) and half-integer (i + 1/2) positions, depth measured in cells from
+        // the inner edge of the layer.
+        let stretch = |pos: f64| -> C64 {
+            let lo = pml_cells as f64 - 0.5;
+            let hi = n as f64 - 0.5 - pml_cells as f64;
+            let depth = if pos < lo {
+                lo - pos
+            } else if pos > hi {
+                pos - hi
+            } else {
+                0.0
+            };
+            let t = depth / pml_cells.max(1) as f64;
+            C64::new(1.0, strength * t * t)
+        };
+        let mut lower = vec![C64::default(); n];
+        let mut diag = vec![C64::default(); n];
+        let mut upper = vec![C64::default(); n];
+        for i in 0..n {
+            let s = stretch(i as f64);
+            let l = 1.0 / (s * stretch(i as f64 - 0.5) * dx * dx);
+            let u = 1.0 / (s * stretch(i as f64 + 0.5) * dx * dx);
+            lower[i] = if i > 0 { l } else { C64::default() };
+            upper[i] = if i + 1 < n { u } else { C64::default() };
+            diag[i] = -(l + u);
+        }
+        Self { lower, diag, upper }
+    }
+}
+
+/// A field as real and imaginary planes on an `n x n` grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Field {
+    pub n: usize,
+    pub re: Vec<f64>,
+    pub im: Vec<f64>,
+}
+
+impl Field {
+    /// From complex samples, row-major.
+    pub fn from_complex(n: usize, values: &[C64]) -> Self {
+        Self {
+            n,
+            re: values.iter().map(|z| z.re).collect(),
+            im: values.iter().map(|z| z.im).collect(),
+        }
+    }
+
+    /// Complex samples, row-major.
+    pub fn to_complex(&self) -> Vec<C64> {
+        self.re.iter().zip(&self.im).map(|(&r, &i)| C64::new(r, i)).collect()
+    }
+
+    /// `sum |psi|^2` (multiply by the pixel area for power).
+    pub fn norm_sqr(&self) -> f64 {
+        self.re.iter().map(|v| v * v).sum::<f64>() + self.im.iter().map(|v| v * v).sum::<f64>()
+    }
+
+    fn zeros(n: usize) -> Self {
+        Self {
+            n,
+            re: vec![0.0; n * n],
+            im: vec![0.0; n * n],
+        }
+    }
+}
+
+/// One BPM run's fixed operators and scratch planes.
+#[derive(Debug, Clone)]
+pub struct Propagator {
+    grid: Grid,
+    k0: f64,
+    n0: f64,
+    dz: f64,
+    axis: Axis,
+    rhs: Field,
+    scratch: Field,
+    /// Thomas factors `c'` of the current solve.
+    factors: Field,
+    /// `V / 2` and its transpose.
+    half_v: Vec<f64>,
+    half_v_t: Vec<f64>,
+}
+
+impl Propagator {
+    /// A propagator at `wavelength_um` with reference index `n0`.
+    pub fn new(settings: &BpmSettings, wavelength_um: f64, n0: f64) -> Result<Self> {
+        require_positive("wavelength_um", wavelength_um)?;
+        require_positive("reference index", n0)?;
+        require_positive("pml_strength", settings.pml_strength + f64::MIN_POSITIVE)?;
+        let grid = settings.grid()?;
+        let k0 = 2.0 * std::f64::consts::PI / wavelength_um;
+        let n = grid.nx;
+        Ok(Self {
+            axis: Axis::new(n, settings.dx_um, settings.pml_cells, settings.pml_strength),
+            grid,
+            k0,
+            n0,
+            dz: settings.dz_um,
+            rhs: Field::zeros(n),
+            scratch: Field::zeros(n),
+            factors: Field::zeros(n),
+            half_v: vec![0.0; n * n],
+            half_v_t: vec![0.0; n * n],
+        })
+    }
+
+    /// The grid (micrometres).
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// Step size (um).
+    pub fn dz_um(&self) -> f64 {
+        self.dz
+    }
+
+    /// Advances `field` by one step through the index profile `index_squared` (`n^2` at the
+    /// step's midpoint).
+    pub fn step(&mut self, field: &mut Field, index_squared: &[f64]) {
+        self.set_index(index_squared);
+        let a = self.a();
+        let (axis, v, v_t) = (&self.axis, &self.half_v, &self.half_v_t);
+        // (1 - X) psi* = (1 + Y) psi; the x solve on transposed planes.
+        stencil_rows(axis, a, v, field, &mut self.rhs, 1.0, false);
+        transpose(&self.rhs, &mut self.scratch);
+        implicit_rows(axis, a, v_t, &mut self.scratch, &mut self.factors);
+        // (1 - Y) psi' = (1 + X) psi*.
+        stencil_rows(axis, a, v_t, &self.scratch, &mut self.rhs, 1.0, false);
+        transpose(&self.rhs, field);
+        implicit_rows(axis, a, v, field, &mut self.factors);
+    }
+
+    /// What a lossless step keeps exactly: `sum |(1 + Y) psi|^2 dx^2`, `Y` of the last step's index
+    /// profile.
+    pub fn invariant(&mut self, field: &Field) -> f64 {
+        let a = self.a();
+        stencil_rows(&self.axis, a, &self.half_v, field, &mut self.rhs, 1.0, false);
+        self.rhs.norm_sqr() * self.grid.weight()
+    }
+
+    /// Power of the field on the grid, `sum |psi|^2 dx^2`.
+    pub fn power(&self, field: &Field) -> f64 {
+        field.norm_sqr() * self.grid.weight()
+    }
+
+    /// `a = i dz / (4 k0 n0)`: half a step of the operator's factor `i / (2 k0 n0)`.
+    fn a(&self) -> C64 {
+        C64::new(0.0, self.dz / (4.0 * self.k0 * self.n0))
+    }
+
+    fn set_index(&mut self, index_squared: &[f64]) {
+        let (k2, n0_sq) = (self.k0 * self.k0, self.n0 * self.n0);
+        for (v, &n2) in self.half_v.iter_mut().zip(index_squared) {
+            *v = 0.5 * k2 * (n2 - n0_sq);
+        }
+        transpose_plane(&self.half_v, &mut self.half_v_t, self.grid.nx);
+    }
+}
+
+/// `out (=, or +=) identity * input + a (D + V/2) input`, `D` acting across rows (row `i`
+/// mixes rows `i - 1`, `i`, `i + 1`), `V/2` per pixel, `a` purely imaginary.
+fn stencil_rows(axis: &Axis, a: C64, half_v: &[f64], input: &Field, out: &mut Field, identity: f64, accumulate: bool) {
+    let n = input.n;
+    let keep = if accumulate { 1.0 } else { 0.0 };
+    for i in 0..n {
+        let (l, u) = (a * axis.lower[i], a * axis.upper[i]);
+        let d = C64::new(identity, 0.0) + a * axis.diag[i];
+        let row = i * n..(i + 1) * n;
+        let v = &half_v[row.clone()];
+        let (out_re, out_im) = (&mut out.re[row.clone()], &mut out.im[row.clone()]);
+        let (re, im) = (&input.re[row.clone()], &input.im[row]);
+        for x in 0..n {
+            let (cr, ci) = (d.re, d.im + a.im * v[x]);
+            out_re[x] = keep * out_re[x] + cr * re[x] - ci * im[x];
+            out_im[x] = keep * out_im[x] + cr * im[x] + ci * re[x];
+        }
+        let neighbours = [(i.checked_sub(1), l), ((i + 1 < n).then_some(i + 1), u)];
+        for (j, c) in neighbours {
+            let Some(j) = j else { continue };
+            let (nre, nim) = (&input.re[j * n..(j + 1) * n], &input.im[j * n..(j + 1) * n]);
+            for x in 0..n {
+                out_re[x] += c.re * nre[x] - c.im * nim[x];
+                out_im[x] += c.re * nim[x] + c.im * nre[x];
+            }
+        }
+    }
+}
+
+/// Solves `(1 - a (D + V/2)) psi = field` in place, `D` across rows, by the Thomas algorithm
+/// run for all columns at once: pivot `p_i = 1 - a (d_i + v_i) + a l_i c'_{i-1}`,
+/// `c'_i = -a u_i / p_i`, `g_i = (r_i + a l_i g_{i-1}) / p_i`, then `psi_i = g_i - c'_i psi_{i+1}`.
+fn implicit_rows(axis: &Axis, a: C64, half_v: &[f64], field: &mut Field, factors: &mut Field) {
+    let n = field.n;
+    for i in 0..n {
+        let (l, u) = (a * axis.lower[i], -a * axis.upper[i]);
+        let d = C64::new(1.0, 0.0) - a * axis.diag[i];
+        let row = i * n..(i + 1) * n;
+        let v = &half_v[row.clone()];
+        let (prev_c, cur_c) = factors.re.split_at_mut(i * n);
+        let (prev_ci, cur_ci) = factors.im.split_at_mut(i * n);
+        let (cr, ci) = (&mut cur_c[..n], &mut cur_ci[..n]);
+        let (prev, cur) = field.re.split_at_mut(i * n);
+        let (prev_im, cur_im) = field.im.split_at_mut(i * n);
+        let (re, im) = (&mut cur[..n], &mut cur_im[..n]);
+        // pivot = d - a v + l c'_{i-1}; right side r + l g_{i-1} (no previous row at i = 0).
+        let zero = vec![0.0; if i == 0 { n } else { 0 }];
+        let (qr, qi) = (previous_row(prev_c, &zero, i, n), previous_row(prev_ci, &zero, i, n));
+        let (gr, gi) = (previous_row(prev, &zero, i, n), previous_row(prev_im, &zero, i, n));
+        for x in 0..n {
+            let pr = d.re + l.re * qr[x] - l.im * qi[x];
+            let pi = d.im - a.im * v[x] + l.re * qi[x] + l.im * qr[x];
+            let r = re[x] + l.re * gr[x] - l.im * gi[x];
+            let m = im[x] + l.re * gi[x] + l.im * gr[x];
+            let scale = 1.0 / (pr * pr + pi * pi);
+            let (inv_r, inv_i) = (pr * scale, -pi * scale);
+            cr[x] = u.re * inv_r - u.im * inv_i;
+            ci[x] = u.re * inv_i + u.im * inv_r;
+            re[x] = r * inv_r - m * inv_i;
+            im[x] = r * inv_i + m * inv_r;
+        }
+    }
+    for i in (0..n.saturating_sub(1)).rev() {
+        let (cur, next) = field.re.split_at_mut((i + 1) * n);
+        let (cur_im, next_im) = field.im.split_at_mut((i + 1) * n);
+        let (re, im) = (&mut cur[i * n..], &mut cur_im[i * n..]);
+        let (nre, nim) = (&next[..n], &next_im[..n]);
+        let (cr, ci) = (&factors.re[i * n..(i + 1) * n], &factors.im[i * n..(i + 1) * n]);
+        for x in 0..n {
+            re[x] -= cr[x] * nre[x] - ci[x] * nim[x];
+            im[x] -= cr[x] * nim[x] + ci[x] * nre[x];
+        }
+    }
+}
+
+/// Row `i - 1` of a plane, or zeros for `i = 0`.
+fn previous_row<'a>(plane: &'a [f64], zero: &'a [f64], i: usize, n: usize) -> &'a [f64] {
+    if i == 0 { zero } else { &plane[(i - 1) * n..i * n] }
+}
+
+/// Transpose of both planes.
+fn transpose(input: &Field, out: &mut Field) {
+    transpose_plane(&input.re, &mut out.re, input.n);
+    transpose_plane(&input.im, &mut out.im, input.n);
+}
+
+/// Blocked transpose of an `n x n` plane.
+fn transpose_plane(src: &[f64], dst: &mut [f64], n: usize) {
+    const B: usize = 32;
+    for by in (0..n).step_by(B) {
+        for bx in (0..n).step_by(B) {
+            for y in by..(by + B).min(n) {
+                for x in bx..(bx + B).min(n) {
+                    dst[x * n + y] = src[y * n + x];
+                }
+            }
+        }
+    }
+}

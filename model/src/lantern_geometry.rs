@@ -1,0 +1,304 @@
+//! A photonic lantern's geometry (TOML): a multimode cladding holding single-mode cores, inside a
+//! low-index jacket, tapered along its length. Lengths in micrometres, given at the multimode
+//! entrance (z = 0); at z the transverse scale is `s(z)` (1 at the entrance, `taper_factor` at
+//! the single-mode end, z = length), linear by default.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ModelError, Result};
+use crate::grid::Grid;
+
+/// How the transverse scale grows from the entrance to the single-mode end.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum TaperProfile {
+    /// `s(z) = 1 + (F - 1) z / L`.
+    #[default]
+    Linear,
+    /// `s(z) = F^(z / L)`.
+    Exponential,
+}
+
+/// One single-mode core, at the entrance.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Core {
+    pub x_um: f64,
+    pub y_um: f64,
+    pub radius_um: f64,
+}
+
+/// The lantern.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LanternGeometry {
+    pub wavelength_um: f64,
+    /// Index outside the cladding (the low-index jacket or capillary).
+    pub jacket_index: f64,
+    /// Index of the multimode region.
+    pub cladding_index: f64,
+    /// Index of the single-mode cores.
+    pub core_index: f64,
+    /// Cladding radius at the entrance.
+    pub cladding_radius_um: f64,
+    pub length_um: f64,
+    /// Transverse scale at the single-mode end over that at the entrance.
+    pub taper_factor: f64,
+    #[serde(default)]
+    pub taper: TaperProfile,
+    /// Cores at the entrance, one per port.
+    pub cores: Vec<Core>,
+}
+
+impl LanternGeometry {
+    /// Parses and validates a TOML geometry.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let geometry: Self =
+            toml::from_str(text).map_err(|e| ModelError::Physics(format!("{origin}: {}", e.to_string().trim())))?;
+        geometry.validated(origin)
+    }
+
+    /// Reads and validates a TOML geometry file.
+    pub fn load(path: &std::path::Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|source| ModelError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The same geometry as TOML.
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a geometry serialises")
+    }
+
+    /// Checks what would make the lantern unphysical: bad numbers, indices that guide nothing,
+    /// a core outside the cladding, overlapping cores.
+    pub fn validated(self, origin: &str) -> Result<Self> {
+        let bad = |what: String| Err(ModelError::Physics(format!("{origin}: {what}")));
+        for (name, v) in [
+            ("wavelength_um", self.wavelength_um),
+            ("jacket_index", self.jacket_index),
+            ("cladding_radius_um", self.cladding_radius_um),
+            ("length_um", self.length_um),
+            ("taper_factor", self.taper_factor),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(format!("{name} = {v} must be a finite number > 0"));
+            }
+        }
+        if self.jacket_index < 1.0 {
+            return bad(format!("jacket_index = {} is below 1", self.jacket_index));
+        }
+        if self.cladding_index.is_nan() || self.cladding_index <= self.jacket_index {
+            return bad(format!(
+                "cladding_index {} must exceed jacket_index {}: the multimode region would guide nothing",
+                self.cladding_index, self.jacket_index
+            ));
+        }
+        if self.core_index.is_nan() || self.core_index <= self.cladding_index {
+            return bad(format!(
+                "core_index {} must exceed cladding_index {}: the cores would guide nothing",
+                self.core_index, self.cladding_index
+            ));
+        }
+        if self.cores.is_empty() {
+            return bad("no cores: a lantern needs at least one port".into());
+        }
+        for (i, c) in self.cores.iter().enumerate() {
+            if !(c.radius_um.is_finite() && c.radius_um > 0.0 && c.x_um.is_finite() && c.y_um.is_finite()) {
+                return bad(format!("core {i} has a non-finite position or a radius <= 0"));
+            }
+            if c.x_um.hypot(c.y_um) + c.radius_um > self.cladding_radius_um {
+                return bad(format!(
+                    "core {i} at ({}, {}) um of radius {} um reaches outside the cladding of radius {} um",
+                    c.x_um, c.y_um, c.radius_um, self.cladding_radius_um
+                ));
+            }
+            for (j, d) in self.cores.iter().enumerate().take(i) {
+                let gap = (c.x_um - d.x_um).hypot(c.y_um - d.y_um) - c.radius_um - d.radius_um;
+                if gap < 0.0 {
+                    return bad(format!("cores {j} and {i} overlap (by {:.3} um)", -gap));
+                }
+            }
+        }
+        Ok(self)
+    }
+
+    /// Number of ports.
+    pub fn ports(&self) -> usize {
+        self.cores.len()
+    }
+
+    /// Transverse scale at `z_um` from the entrance.
+    pub fn scale_at(&self, z_um: f64) -> f64 {
+        let t = (z_um / self.length_um).clamp(0.0, 1.0);
+        match self.taper {
+            TaperProfile::Linear => 1.0 + (self.taper_factor - 1.0) * t,
+            TaperProfile::Exponential => self.taper_factor.powf(t),
+        }
+    }
+
+    /// `n^2` on `grid` (micrometres) at `z_um`, each circle anti-aliased by the exact area of every
+    /// pixel inside it: `n^2 = n_j^2 + f_clad (n_cl^2 - n_j^2) + sum f_core (n_co^2 - n_cl^2)`.
+    pub fn index_squared(&self, grid: &Grid, z_um: f64, out: &mut [f64]) {
+        let s = self.scale_at(z_um);
+        out.fill(self.jacket_index.powi(2));
+        add_disk(
+            grid,
+            0.0,
+            0.0,
+            self.cladding_radius_um * s,
+            self.cladding_index.powi(2) - self.jacket_index.powi(2),
+            out,
+        );
+        let contrast = self.core_index.powi(2) - self.cladding_index.powi(2);
+        for c in &self.cores {
+            add_disk(grid, c.x_um * s, c.y_um * s, c.radius_um * s, contrast, out);
+        }
+    }
+}
+
+/// Adds `value * (area of the pixel inside the disk) / (pixel area)` to every pixel.
+fn add_disk(grid: &Grid, cx: f64, cy: f64, r: f64, value: f64, out: &mut [f64]) {
+    let h = 0.5 * grid.delta;
+    let area = grid.weight();
+    let to_index = |c: f64, c0: f64, n: usize| -> usize { (((c - c0) / grid.delta).floor().max(0.0) as usize).min(n) };
+    let (iy0, iy1) = (
+        to_index(cy - r - h, grid.y0 - h, grid.ny),
+        to_index(cy + r + h, grid.y0 - h, grid.ny),
+    );
+    for iy in iy0..(iy1 + 1).min(grid.ny) {
+        let (ya, yb) = (grid.y(iy) - h - cy, grid.y(iy) + h - cy);
+        // Pixels of this row whose whole height lies in the disk, and those that touch it.
+        let near = ya.abs().min(yb.abs()) * f64::from(u8::from(ya * yb > 0.0));
+        let far = ya.abs().max(yb.abs());
+        if near >= r {
+            continue;
+        }
+        let outer = (r * r - near * near).sqrt();
+        let inner = if far < r { (r * r - far * far).sqrt() } else { -1.0 };
+        let (ix0, ix1) = (
+            to_index(cx - outer - h, grid.x0 - h, grid.nx),
+            to_index(cx + outer + h, grid.x0 - h, grid.nx),
+        );
+        for ix in ix0..(ix1 + 1).min(grid.nx) {
+            let (xa, xb) = (grid.x(ix) - h - cx, grid.x(ix) + h - cx);
+            let fraction = if xa >= -inner && xb <= inner {
+                1.0
+            } else {
+                square_disk_overlap(xa, xb, ya, yb, r) / area
+            };
+            out[iy * grid.nx + ix] += value * fraction;
+        }
+    }
+}
+
+/// Exact area of `[xa, xb] x [ya, yb]` inside the disk of radius `r` at the origin: the integral
+/// over x of the clipped chord, piecewise analytic between the points where the chord's ends cross
+/// the rectangle's edges (`int sqrt(r^2 - x^2) dx = (x sqrt(r^2 - x^2) + r^2 asin(x / r)) / 2`).
+pub fn square_disk_overlap(xa: f64, xb: f64, ya: f64, yb: f64, r: f64) -> f64 {
+    let half_chord = |x: f64| (r * r - x * x).max(0.0).sqrt();
+    let primitive = |x: f64| {
+        let x = x.clamp(-r, r);
+        0.5 * (x * half_chord(x) + r * r * (x / r).asin())
+    };
+    let (hy_a, hy_b) = (half_chord(ya), half_chord(yb));
+    let mut cuts = [xa, xb, hy_a, -hy_a, hy_b, -hy_b, r, -r];
+    for c in &mut cuts {
+        *c = c.clamp(xa, xb);
+    }
+    cuts.sort_unstable_by(f64::total_cmp);
+    let mut total = 0.0;
+    for w in cuts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        if b <= a {
+            continue;
+        }
+        let mid = 0.5 * (a + b);
+        let h = half_chord(mid);
+        if h == 0.0 {
+            continue;
+        }
+        // Upper end: the chord (+h) or the edge yb; lower end: -h or ya.
+        let upper_is_chord = h < yb;
+        let lower_is_chord = -h > ya;
+        let upper = if upper_is_chord {
+            primitive(b) - primitive(a)
+        } else {
+            yb * (b - a)
+        };
+        let lower = if lower_is_chord {
+            -(primitive(b) - primitive(a))
+        } else {
+            ya * (b - a)
+        };
+        let top_mid = if upper_is_chord { h } else { yb };
+        let bottom_mid = if lower_is_chord { -h } else { ya };
+        if top_mid > bottom_mid {
+            total += upper - lower;
+        }
+    }
+    total
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn square_disk_overlap_matches_known_areas() {
+        let pi = std::f64::consts::PI;
+        // Whole disk, quarter disk, a square inside, a square outside.
+        assert!((square_disk_overlap(-2.0, 2.0, -2.0, 2.0, 1.0) - pi).abs() < 1e-14);
+        assert!((square_disk_overlap(0.0, 1.0, 0.0, 1.0, 1.0) - pi / 4.0).abs() < 1e-14);
+        assert!((square_disk_overlap(-0.3, 0.2, 0.1, 0.5, 1.0) - 0.2).abs() < 1e-14);
+        assert_eq!(square_disk_overlap(1.0, 2.0, 1.0, 2.0, 1.0), 0.0);
+        // Half plane cut: the strip x in [0.5, 2] of the unit disk: a circular segment.
+        let segment = (pi / 3.0) - 0.5 * 3f64.sqrt() / 2.0;
+        assert!((square_disk_overlap(0.5, 2.0, -2.0, 2.0, 1.0) - segment).abs() < 1e-14);
+    }
+
+    #[test]
+    fn anti_aliased_disk_has_the_exact_area() {
+        let grid = Grid::cell_centred(64, 64.0);
+        let mut out = vec![0.0; grid.len()];
+        add_disk(&grid, 3.3, -7.1, 11.7, 1.0, &mut out);
+        let area: f64 = out.iter().sum::<f64>() * grid.weight();
+        assert!((area - std::f64::consts::PI * 11.7 * 11.7).abs() < 1e-9, "{area}");
+        assert!(out.iter().all(|&f| (-1e-15..=1.0 + 1e-15).contains(&f)));
+    }
+
+    #[test]
+    fn the_paper_geometry_loads_and_bad_ones_are_refused() {
+        let text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/paper-19port.toml")).unwrap();
+        let g = LanternGeometry::from_toml(&text, "paper-19port.toml").unwrap();
+        assert_eq!(g.ports(), 19);
+        assert!((g.scale_at(g.length_um) - 8.0).abs() < 1e-12);
+        assert!((g.cores[0].radius_um * 8.0 - 2.2).abs() < 1e-12);
+        let mut overlapping = g.clone();
+        overlapping.cores[1].x_um = overlapping.cores[0].x_um + 0.1;
+        overlapping.cores[1].y_um = overlapping.cores[0].y_um;
+        assert!(overlapping.validated("x").unwrap_err().to_string().contains("overlap"));
+        let mut outside = g.clone();
+        outside.cores[3].x_um = 18.4;
+        outside.cores[3].y_um = 0.0;
+        assert!(
+            outside
+                .validated("x")
+                .unwrap_err()
+                .to_string()
+                .contains("outside the cladding")
+        );
+        let mut unguided = g.clone();
+        unguided.core_index = unguided.cladding_index;
+        assert!(
+            unguided
+                .validated("x")
+                .unwrap_err()
+                .to_string()
+                .contains("guide nothing")
+        );
+        assert!(LanternGeometry::from_toml("wavelength_um = 1.55", "y").is_err());
+    }
+}
