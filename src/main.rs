@@ -40,6 +40,18 @@ enum Command {
         /// Seed of every random draw (the ideal lantern's unitary, ...).
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Transverse step of the beam propagation (the paper's: 1 um).
+        #[arg(long, default_value_t = 1.0)]
+        bpm_dx_um: f64,
+        /// Axial step of the beam propagation (the paper's: 50 um).
+        #[arg(long, default_value_t = 50.0)]
+        bpm_dz_um: f64,
+        /// Cache of beam-propagated ports (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
+        #[arg(long)]
+        cache_dir: Option<PathBuf>,
+        /// Recompute the beam propagation even if cached.
+        #[arg(long)]
+        no_cache: bool,
     },
     /// A lantern's input basis by beam propagation (each port's LP01 back to the entrance).
     Bpm(commands::bpm::BpmArgs),
@@ -50,7 +62,31 @@ enum Command {
 fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Model { command } => commands::model::run(command),
-        Command::Paper { out, seed } => paper::run(&out, seed),
+        Command::Paper {
+            out,
+            seed,
+            bpm_dx_um,
+            bpm_dz_um,
+            cache_dir,
+            no_cache,
+        } => {
+            let bpm = lantern_model::bpm::BpmSettings {
+                dx_um: bpm_dx_um,
+                dz_um: bpm_dz_um,
+                ..Default::default()
+            };
+            let cache_dir = if no_cache {
+                None
+            } else {
+                cache_dir.or_else(lantern_model::bpm_basis::default_cache_dir)
+            };
+            paper::run(paper::Context {
+                out,
+                seed,
+                bpm,
+                cache_dir,
+            })
+        }
         Command::Bpm(args) => commands::bpm::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
     }

@@ -55,7 +55,7 @@ fn padded_range(values: impl Iterator<Item = f64>, log: bool) -> (f64, f64) {
     }
 }
 
-/// Lines with markers.
+/// Lines, with markers on short series.
 pub fn line_plot(path: &Path, axes: &LineAxes, series: &[Series]) -> Result<(), CliError> {
     register_font();
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
@@ -92,9 +92,11 @@ pub fn line_plot(path: &Path, axes: &LineAxes, series: &[Series]) -> Result<(), 
                     .map_err(|e| plot_error(path, e))?
                     .label(s.name.clone())
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-                chart
-                    .draw_series(s.points.iter().map(|&p| Circle::new(p, 4, color.filled())))
-                    .map_err(|e| plot_error(path, e))?;
+                if s.points.len() <= 60 {
+                    chart
+                        .draw_series(s.points.iter().map(|&p| Circle::new(p, 4, color.filled())))
+                        .map_err(|e| plot_error(path, e))?;
+                }
             }
             if series.len() > 1 {
                 chart

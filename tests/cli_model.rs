@@ -295,7 +295,17 @@ fn bad_input_is_refused_in_one_line() {
 #[test]
 fn paper_job_writes_its_report_and_figures() {
     let dir = scratch("paper");
-    let out = lantern(&["paper", "--out", dir.to_str().unwrap()]);
+    // A coarse beam propagation keeps the test short; `lantern paper` defaults to the paper's grid.
+    let out = lantern(&[
+        "paper",
+        "--out",
+        dir.to_str().unwrap(),
+        "--bpm-dx-um",
+        "4",
+        "--bpm-dz-um",
+        "500",
+        "--no-cache",
+    ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in [
         "report.md",
@@ -312,6 +322,7 @@ fn paper_job_writes_its_report_and_figures() {
     }
     let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(report.contains("## Lantern model") && report.contains("![flat PSF](psf_flat.png)"));
+    assert!(report.contains("## BPM lantern") && report.contains("![entrance fields](bpm_basis_intensities.png)"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let lantern_stage = &summary["Lantern model"];

@@ -267,51 +267,68 @@ fn stencil_rows(axis: &Axis, a: C64, half_v: &[f64], input: &Field, out: &mut Fi
 /// run for all columns at once: pivot `p_i = 1 - a (d_i + v_i) + a l_i c'_{i-1}`,
 /// `c'_i = -a u_i / p_i`, `g_i = (r_i + a l_i g_{i-1}) / p_i`, then `psi_i = g_i - c'_i psi_{i+1}`.
 fn implicit_rows(axis: &Axis, a: C64, half_v: &[f64], field: &mut Field, factors: &mut Field) {
+    // Column strips narrow enough that a strip's field and factors stay in cache between the
+    // forward and the backward sweep.
+    const STRIP: usize = 64;
     let n = field.n;
-    for i in 0..n {
-        let (l, u) = (a * axis.lower[i], -a * axis.upper[i]);
-        let d = C64::new(1.0, 0.0) - a * axis.diag[i];
-        let row = i * n..(i + 1) * n;
-        let v = &half_v[row.clone()];
-        let (prev_c, cur_c) = factors.re.split_at_mut(i * n);
-        let (prev_ci, cur_ci) = factors.im.split_at_mut(i * n);
-        let (cr, ci) = (&mut cur_c[..n], &mut cur_ci[..n]);
-        let (prev, cur) = field.re.split_at_mut(i * n);
-        let (prev_im, cur_im) = field.im.split_at_mut(i * n);
-        let (re, im) = (&mut cur[..n], &mut cur_im[..n]);
-        // pivot = d - a v + l c'_{i-1}; right side r + l g_{i-1} (no previous row at i = 0).
-        let zero = vec![0.0; if i == 0 { n } else { 0 }];
-        let (qr, qi) = (previous_row(prev_c, &zero, i, n), previous_row(prev_ci, &zero, i, n));
-        let (gr, gi) = (previous_row(prev, &zero, i, n), previous_row(prev_im, &zero, i, n));
-        for x in 0..n {
-            let pr = d.re + l.re * qr[x] - l.im * qi[x];
-            let pi = d.im - a.im * v[x] + l.re * qi[x] + l.im * qr[x];
-            let r = re[x] + l.re * gr[x] - l.im * gi[x];
-            let m = im[x] + l.re * gi[x] + l.im * gr[x];
-            let scale = 1.0 / (pr * pr + pi * pi);
-            let (inv_r, inv_i) = (pr * scale, -pi * scale);
-            cr[x] = u.re * inv_r - u.im * inv_i;
-            ci[x] = u.re * inv_i + u.im * inv_r;
-            re[x] = r * inv_r - m * inv_i;
-            im[x] = r * inv_i + m * inv_r;
+    for first in (0..n).step_by(STRIP) {
+        let cols = first..(first + STRIP).min(n);
+        for i in 0..n {
+            let (l, u) = (a * axis.lower[i], -a * axis.upper[i]);
+            let d = C64::new(1.0, 0.0) - a * axis.diag[i];
+            let row = i * n + cols.start..i * n + cols.end;
+            let width = cols.len();
+            let v = &half_v[row.clone()];
+            let (prev_c, cur_c) = factors.re.split_at_mut(row.start);
+            let (prev_ci, cur_ci) = factors.im.split_at_mut(row.start);
+            let (cr, ci) = (&mut cur_c[..width], &mut cur_ci[..width]);
+            let (prev, cur) = field.re.split_at_mut(row.start);
+            let (prev_im, cur_im) = field.im.split_at_mut(row.start);
+            let (re, im) = (&mut cur[..width], &mut cur_im[..width]);
+            // pivot = d - a v + l c'_{i-1}; right side r + l g_{i-1} (no previous row at i = 0).
+            if i == 0 {
+                for x in 0..width {
+                    let (pr, pi) = (d.re, d.im - a.im * v[x]);
+                    let scale = 1.0 / (pr * pr + pi * pi);
+                    let (inv_r, inv_i) = (pr * scale, -pi * scale);
+                    cr[x] = u.re * inv_r - u.im * inv_i;
+                    ci[x] = u.re * inv_i + u.im * inv_r;
+                    let (r, m) = (re[x], im[x]);
+                    re[x] = r * inv_r - m * inv_i;
+                    im[x] = r * inv_i + m * inv_r;
+                }
+                continue;
+            }
+            let above = row.start - n..row.start - n + width;
+            let (qr, qi) = (&prev_c[above.clone()], &prev_ci[above.clone()]);
+            let (gr, gi) = (&prev[above.clone()], &prev_im[above]);
+            for x in 0..width {
+                let pr = d.re + l.re * qr[x] - l.im * qi[x];
+                let pi = d.im - a.im * v[x] + l.re * qi[x] + l.im * qr[x];
+                let r = re[x] + l.re * gr[x] - l.im * gi[x];
+                let m = im[x] + l.re * gi[x] + l.im * gr[x];
+                let scale = 1.0 / (pr * pr + pi * pi);
+                let (inv_r, inv_i) = (pr * scale, -pi * scale);
+                cr[x] = u.re * inv_r - u.im * inv_i;
+                ci[x] = u.re * inv_i + u.im * inv_r;
+                re[x] = r * inv_r - m * inv_i;
+                im[x] = r * inv_i + m * inv_r;
+            }
+        }
+        for i in (0..n.saturating_sub(1)).rev() {
+            let row = i * n + cols.start..i * n + cols.end;
+            let width = cols.len();
+            let (cur, next) = field.re.split_at_mut(row.start + n);
+            let (cur_im, next_im) = field.im.split_at_mut(row.start + n);
+            let (re, im) = (&mut cur[row.start..row.end], &mut cur_im[row.start..row.end]);
+            let (nre, nim) = (&next[..width], &next_im[..width]);
+            let (cr, ci) = (&factors.re[row.clone()], &factors.im[row]);
+            for x in 0..width {
+                re[x] -= cr[x] * nre[x] - ci[x] * nim[x];
+                im[x] -= cr[x] * nim[x] + ci[x] * nre[x];
+            }
         }
     }
-    for i in (0..n.saturating_sub(1)).rev() {
-        let (cur, next) = field.re.split_at_mut((i + 1) * n);
-        let (cur_im, next_im) = field.im.split_at_mut((i + 1) * n);
-        let (re, im) = (&mut cur[i * n..], &mut cur_im[i * n..]);
-        let (nre, nim) = (&next[..n], &next_im[..n]);
-        let (cr, ci) = (&factors.re[i * n..(i + 1) * n], &factors.im[i * n..(i + 1) * n]);
-        for x in 0..n {
-            re[x] -= cr[x] * nre[x] - ci[x] * nim[x];
-            im[x] -= cr[x] * nim[x] + ci[x] * nre[x];
-        }
-    }
-}
-
-/// Row `i - 1` of a plane, or zeros for `i = 0`.
-fn previous_row<'a>(plane: &'a [f64], zero: &'a [f64], i: usize, n: usize) -> &'a [f64] {
-    if i == 0 { zero } else { &plane[(i - 1) * n..i * n] }
 }
 
 /// Transpose of both planes.
@@ -320,14 +337,25 @@ fn transpose(input: &Field, out: &mut Field) {
     transpose_plane(&input.im, &mut out.im, input.n);
 }
 
-/// Blocked transpose of an `n x n` plane.
+/// Transpose of an `n x n` plane through 8 x 8 tiles (each tile read row by row and written row
+/// by row; eight rows of a power-of-two stride still fit the cache's associativity).
 fn transpose_plane(src: &[f64], dst: &mut [f64], n: usize) {
-    const B: usize = 32;
-    for by in (0..n).step_by(B) {
-        for bx in (0..n).step_by(B) {
-            for y in by..(by + B).min(n) {
-                for x in bx..(bx + B).min(n) {
-                    dst[x * n + y] = src[y * n + x];
+    const T: usize = 8;
+    let mut tile = [[0.0f64; T]; T];
+    for by in (0..n).step_by(T) {
+        let h = T.min(n - by);
+        for bx in (0..n).step_by(T) {
+            let w = T.min(n - bx);
+            for y in 0..h {
+                let row = &src[(by + y) * n + bx..(by + y) * n + bx + w];
+                for (x, &value) in row.iter().enumerate() {
+                    tile[x][y] = value;
+                }
+            }
+            for (x, column) in tile.iter().enumerate().take(w) {
+                let out = &mut dst[(bx + x) * n + by..(bx + x) * n + by + h];
+                for (o, &value) in out.iter_mut().zip(column) {
+                    *o = value;
                 }
             }
         }

@@ -52,8 +52,12 @@ pub struct LanternGeometry {
 impl LanternGeometry {
     /// Parses and validates a TOML geometry.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let geometry: Self =
-            toml::from_str(text).map_err(|e| ModelError::Physics(format!("{origin}: {}", e.to_string().trim())))?;
+        let geometry: Self = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map_or(0, |span| text[..span.start.min(text.len())].matches('\n').count() + 1);
+            ModelError::Physics(format!("{origin}: line {line}: {}", e.message().trim()))
+        })?;
         geometry.validated(origin)
     }
 

@@ -63,7 +63,8 @@ pub fn compute(args: &BpmArgs) -> Result<(BasisRun, Vec<PortField>, f64), CliErr
         reference_index: args.n0,
         window_um: args.window_um,
     }
-    .validated()?;
+    .validated()
+    .map_err(|e| CliError::Usage(format!("{}: {e}", args.geometry.display())))?;
     let ports: Vec<usize> = match args.port {
         Some(p) if p >= run.geometry.ports() => {
             return Err(CliError::Usage(format!(

@@ -1,11 +1,13 @@
 //! `lantern paper --out DIR`: the paper reproduced end to end on its defaults. Each stage writes
 //! its files into DIR and returns a report section; the report and a JSON summary close the run.
 
+mod bpm_stage;
 mod lantern_stage;
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use indicatif::{ProgressBar, ProgressStyle};
+use lantern_model::bpm::BpmSettings;
 
 use crate::cli_error::CliError;
 
@@ -13,9 +15,21 @@ use crate::cli_error::CliError;
 pub struct Context {
     pub out: PathBuf,
     pub seed: u64,
+    /// Grid of the beam propagation.
+    pub bpm: BpmSettings,
+    /// Where beam-propagated ports are cached (none: always recompute).
+    pub cache_dir: Option<PathBuf>,
 }
 
 impl Context {
+    /// A progress bar for a stage's inner loop.
+    pub fn progress(&self, name: &str, total: u64) -> ProgressBar {
+        let bar = ProgressBar::new(total);
+        let template = format!("{name} {{bar:30}} {{pos}}/{{len}} ({{elapsed}}, eta {{eta}})");
+        bar.set_style(ProgressStyle::with_template(&template).expect("a valid template"));
+        bar
+    }
+
     /// A path inside the output folder.
     pub fn file(&self, name: &str) -> PathBuf {
         self.out.join(name)
@@ -33,23 +47,16 @@ pub struct Section {
 type Stage = fn(&Context) -> Result<Section, CliError>;
 
 /// The stages, in the paper's order; later capabilities add theirs here.
-const STAGES: &[(&str, Stage)] = &[("lantern model", lantern_stage::run)];
+const STAGES: &[(&str, Stage)] = &[("lantern model", lantern_stage::run), ("BPM lantern", bpm_stage::run)];
 
-pub fn run(out: &Path, seed: u64) -> Result<(), CliError> {
+pub fn run(ctx: Context) -> Result<(), CliError> {
+    let (out, seed) = (ctx.out.as_path(), ctx.seed);
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
-    let ctx = Context {
-        out: out.to_path_buf(),
-        seed,
-    };
-    let bar = ProgressBar::new(STAGES.len() as u64);
-    bar.set_style(ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} ({elapsed})").expect("a valid template"));
     let mut sections = Vec::new();
-    for (name, stage) in STAGES {
-        bar.set_message(*name);
+    for (i, (name, stage)) in STAGES.iter().enumerate() {
+        eprintln!("stage {}/{}: {name}", i + 1, STAGES.len());
         sections.push(stage(&ctx)?);
-        bar.inc(1);
     }
-    bar.finish_and_clear();
     let mut report = format!(
         "# lantern: the paper reproduced\n\nSengupta et al. 2024, *Photonic lantern wavefront reconstruction in a multi-wavefront \
          sensor single-conjugate adaptive optics system*, on its defaults.\nMade by `lantern paper --out {} --seed {seed}`.\n",

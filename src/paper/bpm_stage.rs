@@ -1,0 +1,88 @@
+//! Stage 2: the paper's lantern by beam propagation (`examples/paper-19port.toml` on the paper's
+//! grid unless told otherwise): its basis, power budget along z, and the lantern model it makes.
+
+use lantern_model::Injection;
+use lantern_model::bpm_basis::{BasisRun, save_basis};
+use lantern_model::lantern_geometry::LanternGeometry;
+use serde_json::json;
+
+use super::{Context, Section};
+use crate::cli_error::CliError;
+use crate::commands::bpm::report;
+use crate::commands::model::{build_from_basis_file, flat_jacobian_singular_values, save_with_card};
+
+/// The paper's lantern, as shipped in `examples/`.
+const PAPER_GEOMETRY: &str = include_str!("../../examples/paper-19port.toml");
+
+pub fn run(ctx: &Context) -> Result<Section, CliError> {
+    let geometry = LanternGeometry::from_toml(PAPER_GEOMETRY, "examples/paper-19port.toml")?;
+    let run = BasisRun {
+        geometry,
+        settings: ctx.bpm,
+        reference_index: None,
+        window_um: 128.0,
+    }
+    .validated()?;
+    let (steps, dz) = run.steps();
+    let bar = ctx.progress("bpm", (steps * run.geometry.ports()) as u64);
+    let start = std::time::Instant::now();
+    let ports = run.propagate_all(ctx.cache_dir.as_deref(), &|| bar.inc(1))?;
+    let seconds = start.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    let (window, _) = run.window()?;
+    let basis_path = ctx.file("bpm_basis.npz");
+    save_basis(&basis_path, &window, &ports, dz)?;
+    let summary = report(&run, &ports, seconds, &basis_path)?;
+    let built = build_from_basis_file(Injection::default(), 9, &basis_path)?;
+    save_with_card(&built.model, &built.card, &ctx.file("bpm_lantern_model.npz"))?;
+    let powers: Vec<f64> = ports
+        .iter()
+        .map(|p| *p.power_along_z.last().unwrap_or(&f64::NAN))
+        .collect();
+    let (pmin, pmax) = powers
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &p| (a.min(p), b.max(p)));
+    let pmean = powers.iter().sum::<f64>() / powers.len() as f64;
+    let gram: Vec<f64> = summary["gram_eigenvalues"]
+        .as_array()
+        .map(|v| v.iter().filter_map(|x| x.as_f64()).collect())
+        .unwrap_or_default();
+    let s = flat_jacobian_singular_values(&built.model);
+    let throughput = built.model.flat_throughput();
+    let markdown = format!(
+        "Each port's LP01 launched at the single-mode end with unit power and propagated to the entrance \
+         (FD-BPM, Crank-Nicolson with the Peaceman-Rachford ADI split, PML): {} ports, {steps} steps of {dz} um \
+         on a {} um grid at {} um, {} PML cells; {seconds:.1} s wall time{}.\n\n\
+         | quantity | value |\n|---|---|\n\
+         | power at the entrance (min / mean / max over ports) | {pmin:.4} / {pmean:.4} / {pmax:.4} |\n\
+         | Gram eigenvalues of the 19 entrance fields | {:.4} .. {:.4} |\n\
+         | flat-wavefront throughput of the BPM lantern (f/6.5) | {throughput:.4} |\n\
+         | Jacobian singular values at flat (per rad) | {:.3e} .. {:.3e} (condition number {:.2}) |\n\n\
+         The scheme conserves `|(1 + Y) psi|` exactly but the power only to O(dz^2): powers above 1 are that error \
+         (it shrinks four-fold per halving of dz; see BENCHMARKS.md).\n\n\
+         ![entrance fields](bpm_basis_intensities.png)\n\n![power along z](bpm_basis_power_along_z.png)\n\n\
+         Files: `bpm_basis.npz` (fields, x_um, y_um, power_along_z, z_um), `bpm_basis.json`, `bpm_lantern_model.npz`.\n",
+        ports.len(),
+        ctx.bpm.width_um,
+        ctx.bpm.dx_um,
+        ctx.bpm.pml_cells,
+        if ctx.cache_dir.is_some() {
+            " (ports found in the cache take no time)"
+        } else {
+            ""
+        },
+        gram.first().copied().unwrap_or(f64::NAN),
+        gram.last().copied().unwrap_or(f64::NAN),
+        s[0],
+        s[s.len() - 1],
+        s[0] / s[s.len() - 1],
+    );
+    Ok(Section {
+        title: "BPM lantern".into(),
+        markdown,
+        summary: json!({
+            "power_at_entrance": powers, "gram_eigenvalues": gram, "flat_throughput": throughput,
+            "jacobian_singular_values": s, "wall_seconds": seconds, "steps": steps, "dz_um": dz, "dx_um": ctx.bpm.dx_um,
+        }),
+    })
+}

@@ -1,0 +1,175 @@
+//! End to end through the binary: `lantern bpm` on a small lantern (coarse grid), its cache,
+//! one port alone, a model built from the basis, and bad geometries refused in one line.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn lantern(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_lantern"))
+        .args(args)
+        .output()
+        .expect("the binary runs")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("lantern-bpm-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+const SMALL: &str = r#"
+wavelength_um = 1.55
+jacket_index = 1.4450035155666576
+cladding_index = 1.4504
+core_index = 1.46076
+cladding_radius_um = 10.0
+length_um = 3000.0
+taper_factor = 4.0
+[[cores]]
+x_um = 0.0
+y_um = 0.0
+radius_um = 0.55
+[[cores]]
+x_um = 5.0
+y_um = 0.0
+radius_um = 0.55
+[[cores]]
+x_um = -2.5
+y_um = 4.33
+radius_um = 0.55
+"#;
+
+fn read_c128(path: &std::path::Path, name: &str) -> (Vec<u64>, Vec<num_complex::Complex64>) {
+    let mut npz = npyz::npz::NpzArchive::open(path).unwrap();
+    let a = npz.by_name(name).unwrap().unwrap();
+    assert_eq!(a.dtype().descr(), "'<c16'");
+    let shape = a.shape().to_vec();
+    (shape, a.into_vec().unwrap())
+}
+
+#[test]
+fn basis_cache_port_and_model() {
+    let dir = scratch("run");
+    let geometry = dir.join("small.toml");
+    std::fs::write(&geometry, SMALL).unwrap();
+    let (g, cache) = (geometry.to_str().unwrap(), dir.join("cache"));
+    let basis = dir.join("basis.npz");
+    let args = [
+        "bpm",
+        "--geometry",
+        g,
+        "--width-um",
+        "128",
+        "--dz-um",
+        "100",
+        "--window-um",
+        "48",
+        "--cache-dir",
+        cache.to_str().unwrap(),
+        "--out",
+        basis.to_str().unwrap(),
+    ];
+    let out = lantern(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (shape, fields) = read_c128(&basis, "fields");
+    assert_eq!(shape, [3, 48, 48]);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("basis.json")).unwrap()).unwrap();
+    let powers: Vec<f64> = summary["power_at_entrance"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_f64().unwrap())
+        .collect();
+    assert!(powers.iter().all(|p| (0.8..1.2).contains(p)), "{powers:?}");
+    for f in ["basis_intensities.png", "basis_power_along_z.png"] {
+        assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
+    }
+    // The cache serves the same numbers.
+    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), 3);
+    let again = dir.join("again.npz");
+    let mut args2 = args;
+    args2[args2.len() - 1] = again.to_str().unwrap();
+    assert!(lantern(&args2).status.success());
+    assert_eq!(read_c128(&again, "fields").1, fields);
+    // One port alone, computed afresh, equals that port of the basis.
+    let one = dir.join("one.npz");
+    let out = lantern(&[
+        "bpm",
+        "--geometry",
+        g,
+        "--width-um",
+        "128",
+        "--dz-um",
+        "100",
+        "--window-um",
+        "48",
+        "--no-cache",
+        "--port",
+        "2",
+        "--out",
+        one.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (shape, port) = read_c128(&one, "fields");
+    assert_eq!(shape, [1, 48, 48]);
+    assert_eq!(port, fields[2 * 48 * 48..].to_vec());
+    // A lantern model from the basis, as from the ideal one.
+    let model = dir.join("model.npz");
+    let out = lantern(&[
+        "model",
+        "build",
+        "--basis",
+        basis.to_str().unwrap(),
+        "--pupil-pixels",
+        "24",
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let info = String::from_utf8_lossy(&lantern(&["model", "info", model.to_str().unwrap()]).stdout).to_string();
+    assert!(info.contains("N = 3 ports") && info.contains("basis.npz"), "{info}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_geometries_are_refused_in_one_line() {
+    let dir = scratch("bad");
+    let cases = [
+        (SMALL.replace("x_um = 5.0", "x_um = 0.5"), "overlap"),
+        (SMALL.replace("x_um = 5.0", "x_um = 9.9"), "outside the cladding"),
+        (
+            SMALL.replace("core_index = 1.46076", "core_index = 1.44"),
+            "guide nothing",
+        ),
+        (
+            SMALL.replace("taper_factor = 4.0", "taper_factor = 40.0"),
+            "widen the grid",
+        ),
+        (SMALL.replace("length_um", "lenght_um"), "lenght_um"),
+    ];
+    for (i, (text, needle)) in cases.iter().enumerate() {
+        let path = dir.join(format!("g{i}.toml"));
+        std::fs::write(&path, text).unwrap();
+        let out = lantern(&[
+            "bpm",
+            "--geometry",
+            path.to_str().unwrap(),
+            "--width-um",
+            "128",
+            "--no-cache",
+            "--out",
+            dir.join("x.npz").to_str().unwrap(),
+        ]);
+        assert_eq!(out.status.code(), Some(1));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(
+            err.contains(needle) && err.contains(&format!("g{i}.toml")),
+            "`{err}` lacks `{needle}`"
+        );
+    }
+    assert!(!dir.join("x.npz").exists());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
