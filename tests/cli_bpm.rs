@@ -1,22 +1,9 @@
 //! End to end through the binary: `lantern bpm` on a small lantern (coarse grid), its cache,
 //! one port alone, a model built from the basis, and bad geometries refused in one line.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-fn lantern(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_lantern"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("lantern-bpm-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
+use common::{assert_refused, lantern, scratch};
 
 const SMALL: &str = r#"
 wavelength_um = 1.55
@@ -48,29 +35,34 @@ fn read_c128(path: &std::path::Path, name: &str) -> (Vec<u64>, Vec<num_complex::
     (shape, a.into_vec().unwrap())
 }
 
-#[test]
-fn basis_cache_port_and_model() {
-    let dir = scratch("run");
-    let geometry = dir.join("small.toml");
-    std::fs::write(&geometry, SMALL).unwrap();
-    let (g, cache) = (geometry.to_str().unwrap(), dir.join("cache"));
-    let basis = dir.join("basis.npz");
-    let args = [
+/// `lantern bpm` on a coarse grid (96 um wide would not hold the large end; 128 um does).
+fn bpm(geometry: &str, out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
         "bpm",
         "--geometry",
-        g,
+        geometry,
         "--width-um",
         "128",
         "--dz-um",
         "100",
         "--window-um",
         "48",
-        "--cache-dir",
-        cache.to_str().unwrap(),
-        "--out",
-        basis.to_str().unwrap(),
     ];
-    let out = lantern(&args);
+    args.extend_from_slice(extra);
+    args.extend(["--out", out.to_str().unwrap()]);
+    lantern(&args)
+}
+
+#[test]
+fn basis_cache_port_and_model() {
+    let dir = scratch("bpm-run");
+    let geometry = dir.join("small.toml");
+    std::fs::write(&geometry, SMALL).unwrap();
+    let g = geometry.to_str().unwrap();
+    let cache = dir.join("cache");
+    let cache_args = ["--cache-dir", cache.to_str().unwrap()];
+    let basis = dir.join("basis.npz");
+    let out = bpm(g, &basis, &cache_args);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (shape, fields) = read_c128(&basis, "fields");
     assert_eq!(shape, [3, 48, 48]);
@@ -89,28 +81,11 @@ fn basis_cache_port_and_model() {
     // The cache serves the same numbers.
     assert_eq!(std::fs::read_dir(&cache).unwrap().count(), 3);
     let again = dir.join("again.npz");
-    let mut args2 = args;
-    args2[args2.len() - 1] = again.to_str().unwrap();
-    assert!(lantern(&args2).status.success());
+    assert!(bpm(g, &again, &cache_args).status.success());
     assert_eq!(read_c128(&again, "fields").1, fields);
     // One port alone, computed afresh, equals that port of the basis.
     let one = dir.join("one.npz");
-    let out = lantern(&[
-        "bpm",
-        "--geometry",
-        g,
-        "--width-um",
-        "128",
-        "--dz-um",
-        "100",
-        "--window-um",
-        "48",
-        "--no-cache",
-        "--port",
-        "2",
-        "--out",
-        one.to_str().unwrap(),
-    ]);
+    let out = bpm(g, &one, &["--no-cache", "--port", "2"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (shape, port) = read_c128(&one, "fields");
     assert_eq!(shape, [1, 48, 48]);
@@ -135,7 +110,7 @@ fn basis_cache_port_and_model() {
 
 #[test]
 fn bad_geometries_are_refused_in_one_line() {
-    let dir = scratch("bad");
+    let dir = scratch("bpm-bad");
     let cases = [
         (SMALL.replace("x_um = 5.0", "x_um = 0.5"), "overlap"),
         (SMALL.replace("x_um = 5.0", "x_um = 9.9"), "outside the cladding"),
@@ -149,27 +124,15 @@ fn bad_geometries_are_refused_in_one_line() {
         ),
         (SMALL.replace("length_um", "lenght_um"), "lenght_um"),
     ];
+    let out_path = dir.join("x.npz");
     for (i, (text, needle)) in cases.iter().enumerate() {
         let path = dir.join(format!("g{i}.toml"));
         std::fs::write(&path, text).unwrap();
-        let out = lantern(&[
-            "bpm",
-            "--geometry",
-            path.to_str().unwrap(),
-            "--width-um",
-            "128",
-            "--no-cache",
-            "--out",
-            dir.join("x.npz").to_str().unwrap(),
-        ]);
-        assert_eq!(out.status.code(), Some(1));
-        let err = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-        assert!(
-            err.contains(needle) && err.contains(&format!("g{i}.toml")),
-            "`{err}` lacks `{needle}`"
+        assert_refused(
+            &bpm(path.to_str().unwrap(), &out_path, &["--no-cache"]),
+            &[needle, &format!("g{i}.toml")],
         );
     }
-    assert!(!dir.join("x.npz").exists());
+    assert!(!out_path.exists());
     std::fs::remove_dir_all(&dir).unwrap();
 }

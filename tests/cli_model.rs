@@ -1,25 +1,14 @@
 //! End to end through the binary: `lantern model build | eval | info` and `lantern paper`, the
 //! files read back with a NumPy-format reader, and bad input refused in one line.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
+
+use std::path::Path;
+
+use common::{assert_refused, lantern, scratch};
 
 use npyz::npz::NpzArchive;
 use npyz::{NpyFile, WriterBuilder};
-
-fn lantern(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_lantern"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("lantern-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 fn write_f64(path: &Path, shape: &[u64], data: &[f64]) {
     let mut w = npyz::WriteOptions::new()
@@ -36,21 +25,6 @@ fn read_f64(path: &Path) -> (Vec<u64>, Vec<f64>) {
     let npy = NpyFile::new(std::fs::File::open(path).unwrap()).unwrap();
     let shape = npy.shape().to_vec();
     (shape, npy.into_vec().unwrap())
-}
-
-/// One line on stderr, a plain failure exit (not a panic), naming what is given.
-fn assert_refused(out: &Output, needles: &[&str]) {
-    assert_eq!(
-        out.status.code(),
-        Some(1),
-        "stderr: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(err.trim_end().lines().count(), 1, "one line: {err}");
-    for n in needles {
-        assert!(err.contains(n), "`{err}` should mention `{n}`");
-    }
 }
 
 #[test]
