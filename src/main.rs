@@ -52,6 +52,16 @@ enum Command {
         /// Recompute the beam propagation even if cached.
         #[arg(long)]
         no_cache: bool,
+        /// Test frames of the reconstruction study (the paper's test set: 12,000).
+        #[arg(long, default_value_t = 12_000)]
+        recon_samples: usize,
+    },
+    /// Modal coefficients from port intensities (linear or gradient phase retrieval).
+    Recon(commands::recon::ReconArgs),
+    /// Reconstructor studies (residual vs input RMS on random mixtures).
+    Analyze {
+        #[command(subcommand)]
+        command: commands::analyze::AnalyzeCommand,
     },
     /// A lantern's input basis by beam propagation (each port's LP01 back to the entrance).
     Bpm(commands::bpm::BpmArgs),
@@ -69,6 +79,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             bpm_dz_um,
             cache_dir,
             no_cache,
+            recon_samples,
         } => {
             let bpm = lantern_model::bpm::BpmSettings {
                 dx_um: bpm_dx_um,
@@ -85,9 +96,12 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 seed,
                 bpm,
                 cache_dir,
+                recon_samples,
             })
         }
         Command::Bpm(args) => commands::bpm::run(&args),
+        Command::Recon(args) => commands::recon::run(&args),
+        Command::Analyze { command } => commands::analyze::run(&command),
         Command::Bench(args) => commands::bench::run(&args),
     }
 }

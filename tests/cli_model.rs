@@ -279,6 +279,8 @@ fn paper_job_writes_its_report_and_figures() {
         "--bpm-dz-um",
         "500",
         "--no-cache",
+        "--recon-samples",
+        "300",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in [
@@ -297,6 +299,7 @@ fn paper_job_writes_its_report_and_figures() {
     let report = std::fs::read_to_string(dir.join("report.md")).unwrap();
     assert!(report.contains("## Lantern model") && report.contains("![flat PSF](psf_flat.png)"));
     assert!(report.contains("## BPM lantern") && report.contains("![entrance fields](bpm_basis_intensities.png)"));
+    assert!(report.contains("## Reconstruction") && report.contains("| ideal | gradient |"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let lantern_stage = &summary["Lantern model"];

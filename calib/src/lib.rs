@@ -1,6 +1,8 @@
-//! `lantern-calib`: everything fitted from measurements (interaction matrices and the linear
-//! reconstructor, the SVD fitting basis, propagation-matrix characterization, the neural-network
-//! reconstructor, port photometry). It builds on `lantern-model`; its parts arrive with the
-//! reconstructor and characterization issues.
+//! `lantern-calib`: everything fitted from measurements. So far the linear reconstructor
+//! (push-pull interaction matrix and its regularised inverse); characterization, the SVD fitting
+//! basis, the neural network and port photometry arrive with their issues.
+
+pub mod linear;
 
 pub use lantern_model;
+pub use linear::{LinearReconstructor, Regularisation};

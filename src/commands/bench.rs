@@ -8,7 +8,11 @@ use clap::Args;
 use lantern_model::Injection;
 
 use crate::cli_error::CliError;
+use crate::commands::analyze::paper_draw;
 use crate::commands::model::build_ideal;
+use lantern_calib::{LinearReconstructor, Regularisation};
+use lantern_model::Reconstructor;
+use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -56,6 +60,10 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     };
     let built = build_ideal(injection, args.modes, 1)?;
     let (model, optics) = (&built.model, &built.optics);
+    let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
+    let phase_retrieval = GradientRetrieval::new(model, GradientSettings::default(), Some(&linear));
+    // Frames of the paper's test distribution.
+    let frames = model.intensities_batch(&paper_draw(64, args.modes, 1.0, 7));
     let (n, m) = (model.n_ports(), model.n_modes());
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -112,7 +120,31 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
             }
             black_box(&g);
         });
+        let n_frames = frames.len() / n;
+        let mut frame = 0;
+        let mut next = || {
+            frame = (frame + 1) % n_frames;
+            &frames[frame * n..(frame + 1) * n]
+        };
+        let linear_us = median_us(args.samples, || {
+            black_box(linear.reconstruct_checked(black_box(next())));
+        });
+        let gradient_us = median_us(args.samples, || {
+            black_box(phase_retrieval.reconstruct_checked(black_box(next())));
+        });
         vec![
+            Row {
+                path: "linear reconstruction",
+                ours: linear_us,
+                baseline_name: "one intensities evaluation",
+                baseline: intensities,
+            },
+            Row {
+                path: "gradient reconstruction (mean over 64 test frames)",
+                ours: gradient_us,
+                baseline_name: "one intensities evaluation",
+                baseline: intensities,
+            },
             Row {
                 path: "intensities",
                 ours: intensities,
@@ -139,16 +171,18 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         model.active_pixels(),
         args.samples
     );
-    println!("| path | per frame (us) | baseline | baseline (us) | speed-up |");
+    println!("| path | per frame (us) | baseline | baseline (us) | baseline / ours |");
     println!("|---|---|---|---|---|");
     for r in rows {
+        let ratio = r.baseline / r.ours;
+        let ratio = if ratio < 1.0 {
+            format!("{ratio:.3}")
+        } else {
+            format!("{ratio:.1}")
+        };
         println!(
-            "| {} | {:.2} | {} | {:.2} | {:.1}x |",
-            r.path,
-            r.ours,
-            r.baseline_name,
-            r.baseline,
-            r.baseline / r.ours
+            "| {} | {:.2} | {} | {:.2} | {ratio} |",
+            r.path, r.ours, r.baseline_name, r.baseline
         );
     }
     Ok(())

@@ -1,5 +1,7 @@
 //! One module a subcommand.
 
+pub mod analyze;
 pub mod bench;
 pub mod bpm;
 pub mod model;
+pub mod recon;

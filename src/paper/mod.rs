@@ -3,6 +3,7 @@
 
 mod bpm_stage;
 mod lantern_stage;
+mod reconstruction_stage;
 
 use std::path::PathBuf;
 
@@ -19,6 +20,8 @@ pub struct Context {
     pub bpm: BpmSettings,
     /// Where beam-propagated ports are cached (none: always recompute).
     pub cache_dir: Option<PathBuf>,
+    /// Test frames of the reconstruction study.
+    pub recon_samples: usize,
 }
 
 impl Context {
@@ -47,7 +50,11 @@ pub struct Section {
 type Stage = fn(&Context) -> Result<Section, CliError>;
 
 /// The stages, in the paper's order; later capabilities add theirs here.
-const STAGES: &[(&str, Stage)] = &[("lantern model", lantern_stage::run), ("BPM lantern", bpm_stage::run)];
+const STAGES: &[(&str, Stage)] = &[
+    ("lantern model", lantern_stage::run),
+    ("BPM lantern", bpm_stage::run),
+    ("reconstruction", reconstruction_stage::run),
+];
 
 pub fn run(ctx: Context) -> Result<(), CliError> {
     let (out, seed) = (ctx.out.as_path(), ctx.seed);

@@ -1,0 +1,84 @@
+//! The reconstructors on the paper's ideal lantern: the linear one is exact to first order, the
+//! gradient one recovers random aberrations to 1e-8, and bad frames are refused.
+
+use lantern_calib::{LinearReconstructor, Regularisation};
+use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+use lantern_model::ideal_lantern::IdealLanternSpec;
+use lantern_model::{Injection, LanternModel, LanternOptics, Reconstructor};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, Uniform};
+
+fn paper_model() -> LanternModel {
+    let injection = Injection::default();
+    let lantern = IdealLanternSpec::default().build(1.55, 1).unwrap();
+    let nolls: Vec<usize> = (2..=10).collect();
+    LanternOptics::new(injection, &nolls, lantern.basis, lantern.propagation)
+        .unwrap()
+        .collapse()
+        .unwrap()
+}
+
+fn norm(v: &[f64]) -> f64 {
+    v.iter().map(|x| x * x).sum::<f64>().sqrt()
+}
+
+/// The paper's draw: a uniform coefficient per mode, rescaled to an RMS drawn from [0, max].
+fn draw(rng: &mut StdRng, m: usize, max_rms: f64) -> Vec<f64> {
+    let c: Vec<f64> = (0..m).map(|_| Uniform::new(-1.0, 1.0).unwrap().sample(rng)).collect();
+    let rms = Uniform::new(0.0, max_rms).unwrap().sample(rng);
+    let n = norm(&c);
+    c.iter().map(|v| v * rms / n).collect()
+}
+
+#[test]
+fn linear_reconstruction_is_exact_to_first_order() {
+    let model = paper_model();
+    let linear = LinearReconstructor::calibrate(&model, 1e-4, Regularisation::Cutoff { fraction: 1e-6 }).unwrap();
+    let direction: Vec<f64> = (0..9).map(|i| ((i as f64 + 1.0) * 0.7).sin()).collect();
+    let unit = norm(&direction);
+    let error_at = |amplitude: f64| -> f64 {
+        let c: Vec<f64> = direction.iter().map(|v| v * amplitude / unit).collect();
+        let recovered = linear.reconstruct(&model.intensities(&c)).unwrap();
+        norm(&recovered.iter().zip(&c).map(|(a, b)| a - b).collect::<Vec<_>>())
+    };
+    let (e1, e2) = (error_at(2e-3), error_at(1e-3));
+    assert!(e1 / 2e-3 < 1e-2, "relative error {}", e1 / 2e-3);
+    // The residual is the quadratic term: halving the input quarters it.
+    assert!((e1 / e2 - 4.0).abs() < 0.4, "error ratio {}", e1 / e2);
+}
+
+#[test]
+fn gradient_retrieval_recovers_random_aberrations_to_1e8() {
+    let model = paper_model();
+    let linear = LinearReconstructor::calibrate(&model, 1e-3, Regularisation::Cutoff { fraction: 1e-6 }).unwrap();
+    let solver = GradientRetrieval::new(&model, GradientSettings::default(), Some(&linear));
+    let mut rng = StdRng::seed_from_u64(5);
+    for _ in 0..10 {
+        let c = draw(&mut rng, 9, 0.5);
+        let recovered = solver.reconstruct(&model.intensities(&c)).unwrap();
+        let err = norm(&recovered.iter().zip(&c).map(|(a, b)| a - b).collect::<Vec<_>>());
+        assert!(err < 1e-8, "|c| = {:.3}: error {err:e}", norm(&c));
+    }
+}
+
+#[test]
+fn frames_are_checked() {
+    let model = paper_model();
+    let linear = LinearReconstructor::calibrate(&model, 1e-3, Regularisation::Tikhonov { lambda: 1e-3 }).unwrap();
+    assert!(linear.reconstruct(&[0.1; 18]).unwrap_err().to_string().contains("[19]"));
+    let mut frame = model.intensities(&[0.0; 9]);
+    frame[4] = f64::NAN;
+    assert!(
+        linear
+            .reconstruct(&frame)
+            .unwrap_err()
+            .to_string()
+            .contains("non-finite")
+    );
+    // Bench data after background subtraction: slightly negative values are fine.
+    frame[4] = -1e-4;
+    assert_eq!(linear.reconstruct(&frame).unwrap().len(), 9);
+    assert!(linear.reconstruct_batch(&[0.0; 19 * 3 + 1]).is_err());
+    assert_eq!(linear.reconstruct_batch(&vec![0.05; 19 * 3]).unwrap().len(), 27);
+}

@@ -1,0 +1,167 @@
+//! Gradient phase retrieval: the modal coefficients that minimise the weighted misfit
+//! `1/2 sum_n w_n (y_n(c) - d_n)^2` between modelled and measured intensities, by
+//! Levenberg-Marquardt steps `(J^T W J + mu diag(J^T W J)) delta = -J^T W r` on the exact Jacobian
+//! (Marquardt 1963), from a warm start and from seeded extra starts; the best misfit wins.
+
+use faer::linalg::solvers::Solve;
+use faer::{Mat, Side};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::lantern_model::LanternModel;
+use crate::reconstructor::Reconstructor;
+
+/// How the misfit is weighted.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Weighting {
+    /// All ports alike.
+    Uniform,
+    /// Poisson photon noise: `w_n = 1 / max(d_n, floor)`.
+    Photon { floor: f64 },
+}
+
+/// Settings of the solver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GradientSettings {
+    pub max_iterations: usize,
+    /// Stop when the misfit falls below this.
+    pub tolerance: f64,
+    /// Starts beyond the warm start, drawn in a ball of `start_radius_rad` RMS.
+    pub extra_starts: usize,
+    pub start_radius_rad: f64,
+    pub seed: u64,
+    pub weighting: Weighting,
+}
+
+impl Default for GradientSettings {
+    fn default() -> Self {
+        Self {
+            max_iterations: 100,
+            tolerance: 1e-24,
+            extra_starts: 16,
+            start_radius_rad: 0.6,
+            seed: 1,
+            weighting: Weighting::Uniform,
+        }
+    }
+}
+
+/// Levenberg-Marquardt phase retrieval on a lantern model.
+pub struct GradientRetrieval<'a> {
+    model: &'a LanternModel,
+    settings: GradientSettings,
+    warm_start: Option<&'a dyn Reconstructor>,
+}
+
+impl<'a> GradientRetrieval<'a> {
+    /// A solver on `model`, warm-started from `warm_start` (else from flat).
+    pub fn new(model: &'a LanternModel, settings: GradientSettings, warm_start: Option<&'a dyn Reconstructor>) -> Self {
+        Self {
+            model,
+            settings,
+            warm_start,
+        }
+    }
+
+    fn weights(&self, measured: &[f64]) -> Vec<f64> {
+        match self.settings.weighting {
+            Weighting::Uniform => vec![1.0; measured.len()],
+            Weighting::Photon { floor } => measured.iter().map(|d| 1.0 / d.max(floor)).collect(),
+        }
+    }
+
+    /// Levenberg-Marquardt from `start`: the final coefficients and misfit.
+    pub fn solve_from(&self, start: &[f64], measured: &[f64], weights: &[f64]) -> (Vec<f64>, f64) {
+        let model = self.model;
+        let (n, m) = (model.n_ports(), model.n_modes());
+        let mut ws = model.workspace();
+        let (mut y, mut j) = (vec![0.0; n], vec![0.0; n * m]);
+        let misfit = |y: &[f64]| -> f64 { (0..n).map(|i| 0.5 * weights[i] * (y[i] - measured[i]).powi(2)).sum() };
+        let mut c = start.to_vec();
+        model.jacobian_into(&c, &mut y, &mut j, &mut ws);
+        let mut chi = misfit(&y);
+        let mut mu = 1e-3;
+        let mut trial = vec![0.0; m];
+        let mut y_trial = vec![0.0; n];
+        for _ in 0..self.settings.max_iterations {
+            if chi < self.settings.tolerance {
+                break;
+            }
+            let gradient: Vec<f64> = (0..m)
+                .map(|a| (0..n).map(|i| weights[i] * j[i * m + a] * (y[i] - measured[i])).sum())
+                .collect();
+            let normal = Mat::<f64>::from_fn(m, m, |a, b| {
+                (0..n).map(|i| weights[i] * j[i * m + a] * j[i * m + b]).sum()
+            });
+            let mut improved = false;
+            for _ in 0..30 {
+                let damped = Mat::<f64>::from_fn(m, m, |a, b| {
+                    normal[(a, b)] + if a == b { mu * normal[(a, a)].max(1e-12) } else { 0.0 }
+                });
+                let Ok(llt) = damped.llt(Side::Lower) else {
+                    mu *= 10.0;
+                    continue;
+                };
+                let rhs = Mat::<f64>::from_fn(m, 1, |a, _| -gradient[a]);
+                let delta = llt.solve(&rhs);
+                for a in 0..m {
+                    trial[a] = c[a] + delta[(a, 0)];
+                }
+                model.intensities_into(&trial, &mut y_trial, &mut ws);
+                let chi_trial = misfit(&y_trial);
+                if chi_trial < chi {
+                    let step: f64 = (0..m).map(|a| delta[(a, 0)].powi(2)).sum::<f64>().sqrt();
+                    c.copy_from_slice(&trial);
+                    chi = chi_trial;
+                    mu = (mu / 3.0).max(1e-15);
+                    improved = step > 1e-15;
+                    break;
+                }
+                mu *= 4.0;
+            }
+            if !improved {
+                break;
+            }
+            model.jacobian_into(&c, &mut y, &mut j, &mut ws);
+        }
+        (c, chi)
+    }
+}
+
+impl Reconstructor for GradientRetrieval<'_> {
+    fn name(&self) -> &str {
+        "gradient"
+    }
+
+    fn n_ports(&self) -> usize {
+        self.model.n_ports()
+    }
+
+    fn n_modes(&self) -> usize {
+        self.model.n_modes()
+    }
+
+    fn reconstruct_checked(&self, intensities: &[f64]) -> Vec<f64> {
+        let m = self.model.n_modes();
+        let weights = self.weights(intensities);
+        let warm = self
+            .warm_start
+            .map_or_else(|| vec![0.0; m], |r| r.reconstruct_checked(intensities));
+        let (mut best, mut best_chi) = self.solve_from(&warm, intensities, &weights);
+        let mut rng = StdRng::seed_from_u64(self.settings.seed);
+        for _ in 0..self.settings.extra_starts {
+            if best_chi < self.settings.tolerance {
+                break;
+            }
+            let draw: Vec<f64> = (0..m).map(|_| StandardNormal.sample(&mut rng)).collect();
+            let norm = draw.iter().map(|v: &f64| v * v).sum::<f64>().sqrt().max(1e-300);
+            let start: Vec<f64> = draw.iter().map(|v| v * self.settings.start_radius_rad / norm).collect();
+            let (c, chi) = self.solve_from(&start, intensities, &weights);
+            if chi < best_chi {
+                (best, best_chi) = (c, chi);
+            }
+        }
+        best
+    }
+}

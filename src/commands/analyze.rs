@@ -1,0 +1,179 @@
+//! `lantern analyze mixed`: residual wavefront RMS against input RMS on random mixtures of the
+//! model's modes (the paper's draw: a uniform coefficient per mode, the vector rescaled to an RMS
+//! drawn uniformly from [0, max]), for every reconstructor; CSV and PNG.
+
+use std::path::PathBuf;
+
+use clap::{Args, Subcommand};
+use lantern_calib::{LinearReconstructor, Regularisation};
+use lantern_model::LanternModel;
+use lantern_model::Reconstructor;
+use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+use lantern_model::model_file::load_model;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, Uniform};
+
+use crate::cli_error::CliError;
+use crate::plot::{LineAxes, Series, line_plot};
+
+#[derive(Subcommand)]
+pub enum AnalyzeCommand {
+    /// Residual RMS vs input RMS on random mixtures, every method.
+    Mixed(MixedArgs),
+}
+
+#[derive(Args)]
+pub struct MixedArgs {
+    #[arg(long)]
+    pub model: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Random mixtures.
+    #[arg(long, default_value_t = 1000)]
+    pub samples: usize,
+    /// Largest input RMS (rad).
+    #[arg(long, default_value_t = 1.0)]
+    pub max_rms_rad: f64,
+    /// Bins of input RMS in the table and plot.
+    #[arg(long, default_value_t = 10)]
+    pub bins: usize,
+    /// Extra starts of the gradient solver.
+    #[arg(long, default_value_t = GradientSettings::default().extra_starts)]
+    pub starts: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// The paper's test draw of `samples` coefficient vectors `[S x M]`.
+pub fn paper_draw(samples: usize, m: usize, max_rms: f64, seed: u64) -> Vec<f64> {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let coefficient = Uniform::new(-1.0, 1.0).expect("a valid range");
+    let rms = Uniform::new(0.0, max_rms).expect("a valid range");
+    let mut out = Vec::with_capacity(samples * m);
+    for _ in 0..samples {
+        let c: Vec<f64> = (0..m).map(|_| coefficient.sample(&mut rng)).collect();
+        let norm = c.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
+        let target = rms.sample(&mut rng);
+        out.extend(c.iter().map(|v| v * target / norm));
+    }
+    out
+}
+
+/// Result of a mixed-mode study.
+pub struct MixedStudy {
+    /// `method,bin_low_rad,bin_high_rad,samples,residual_rms_rad` rows.
+    pub csv: String,
+    /// Residual RMS per bin, per method.
+    pub series: Vec<Series>,
+    /// `(method, residual RMS over all samples)`.
+    pub overall: Vec<(String, f64)>,
+}
+
+/// Residual RMS of every reconstructor on the paper's draw, binned by input RMS.
+pub fn mixed_study(
+    model: &LanternModel,
+    samples: usize,
+    max_rms: f64,
+    bins: usize,
+    starts: usize,
+    seed: u64,
+) -> Result<MixedStudy, CliError> {
+    if samples == 0 || bins == 0 || max_rms.is_nan() || max_rms <= 0.0 {
+        return Err(CliError::Usage(
+            "--samples and --bins must be >= 1 and --max-rms-rad > 0".into(),
+        ));
+    }
+    let m = model.n_modes();
+    let truth = paper_draw(samples, m, max_rms, seed);
+    let intensities = model.intensities_batch(&truth);
+    let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
+    let settings = GradientSettings {
+        extra_starts: starts,
+        seed,
+        ..GradientSettings::default()
+    };
+    let gradient = GradientRetrieval::new(model, settings, Some(&linear));
+    let methods: [&dyn Reconstructor; 2] = [&linear, &gradient];
+    let input_rms: Vec<f64> = truth
+        .chunks_exact(m)
+        .map(|c| c.iter().map(|v| v * v).sum::<f64>().sqrt())
+        .collect();
+    let width = max_rms / bins as f64;
+    let mut study = MixedStudy {
+        csv: "method,bin_low_rad,bin_high_rad,samples,residual_rms_rad\n".into(),
+        series: Vec::new(),
+        overall: Vec::new(),
+    };
+    for method in methods {
+        let recovered = method.reconstruct_batch(&intensities)?;
+        let residual: Vec<f64> = recovered
+            .chunks_exact(m)
+            .zip(truth.chunks_exact(m))
+            .map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>())
+            .collect();
+        study.overall.push((
+            method.name().to_string(),
+            (residual.iter().sum::<f64>() / residual.len() as f64).sqrt(),
+        ));
+        let mut points = Vec::new();
+        for b in 0..bins {
+            let (lo, hi) = (b as f64 * width, (b + 1) as f64 * width);
+            let members: Vec<f64> = residual
+                .iter()
+                .zip(&input_rms)
+                .filter(|(_, r)| **r >= lo && **r < hi)
+                .map(|(e, _)| *e)
+                .collect();
+            if members.is_empty() {
+                continue;
+            }
+            let rms = (members.iter().sum::<f64>() / members.len() as f64).sqrt();
+            study.csv += &format!("{},{lo},{hi},{},{rms}\n", method.name(), members.len());
+            points.push((0.5 * (lo + hi), rms));
+        }
+        study.series.push(Series {
+            name: method.name().into(),
+            points,
+        });
+    }
+    Ok(study)
+}
+
+/// The plot of a study.
+pub fn plot_mixed(path: &std::path::Path, study: &MixedStudy) -> Result<(), CliError> {
+    line_plot(
+        path,
+        &LineAxes {
+            title: "Residual vs input wavefront RMS (random mixtures)",
+            x_label: "input RMS (rad)",
+            y_label: "residual RMS (rad)",
+            log_y: true,
+        },
+        &study.series,
+    )
+}
+
+pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
+    let AnalyzeCommand::Mixed(args) = command;
+    let model = load_model(&args.model)?;
+    let study = mixed_study(
+        &model,
+        args.samples,
+        args.max_rms_rad,
+        args.bins,
+        args.starts,
+        args.seed,
+    )?;
+    std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
+    let csv_path = args.out.join("mixed.csv");
+    std::fs::write(&csv_path, &study.csv).map_err(|e| CliError::io(&csv_path, e))?;
+    plot_mixed(&args.out.join("mixed.png"), &study)?;
+    for (name, total) in &study.overall {
+        println!(
+            "{name}: residual RMS {total:.4e} rad over {} samples with input RMS in [0, {}] rad",
+            args.samples, args.max_rms_rad
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,95 @@
+//! `lantern recon`: modal coefficients from port intensities with any reconstructor.
+
+use std::path::PathBuf;
+
+use clap::{Args, ValueEnum};
+use lantern_calib::{LinearReconstructor, Regularisation};
+use lantern_model::Reconstructor;
+use lantern_model::array_io::{Array, read_npy, write_npy};
+use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings, Weighting};
+use lantern_model::model_file::load_model;
+
+use crate::cli_error::CliError;
+
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// Push-pull interaction matrix, SVD pseudo-inverse.
+    Linear,
+    /// Levenberg-Marquardt on the exact Jacobian, warm-started from the linear estimate.
+    Gradient,
+}
+
+#[derive(Args)]
+pub struct ReconArgs {
+    /// Lantern model (.npz).
+    #[arg(long)]
+    pub model: PathBuf,
+    #[arg(long, value_enum)]
+    pub method: Method,
+    /// Port intensities float64 [S, N] (or one frame [N]).
+    #[arg(long)]
+    pub intensities: PathBuf,
+    /// Output coefficients float64 [S, M].
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Push-pull amplitude of the linear calibration (rad).
+    #[arg(long, default_value_t = 0.01)]
+    pub push_pull_rad: f64,
+    /// Relative singular-value cutoff of the command matrix.
+    #[arg(long, default_value_t = 1e-3)]
+    pub svd_cutoff: f64,
+    /// Extra starts of the gradient solver beyond the warm start.
+    #[arg(long, default_value_t = GradientSettings::default().extra_starts)]
+    pub starts: usize,
+    /// Weight the misfit for photon noise (1 / intensity).
+    #[arg(long)]
+    pub photon_weighting: bool,
+    /// Seed of the extra starts.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+pub fn run(args: &ReconArgs) -> Result<(), CliError> {
+    let model = load_model(&args.model)?;
+    let n = model.n_ports();
+    let origin = args.intensities.display().to_string();
+    let frames: Array<f64> = read_npy(&args.intensities, "intensities")?;
+    if frames.shape.len() == 1 {
+        frames.require_shape(&origin, "intensities", &[Some(n)])?;
+    } else {
+        frames.require_shape(&origin, "intensities", &[None, Some(n)])?;
+    }
+    frames.require_finite(&origin, "intensities")?;
+    let linear = LinearReconstructor::calibrate(
+        &model,
+        args.push_pull_rad,
+        Regularisation::Cutoff {
+            fraction: args.svd_cutoff,
+        },
+    )?;
+    let settings = GradientSettings {
+        extra_starts: args.starts,
+        seed: args.seed,
+        weighting: if args.photon_weighting {
+            Weighting::Photon { floor: 1e-6 }
+        } else {
+            Weighting::Uniform
+        },
+        ..GradientSettings::default()
+    };
+    let gradient = GradientRetrieval::new(&model, settings, Some(&linear));
+    let reconstructor: &dyn Reconstructor = match args.method {
+        Method::Linear => &linear,
+        Method::Gradient => &gradient,
+    };
+    let coefficients = reconstructor.reconstruct_batch(&frames.data)?;
+    let s = frames.data.len() / n;
+    write_npy(&args.out, &[s, model.n_modes()], &coefficients)?;
+    println!(
+        "wrote {} ({s} x {} coefficients, {})",
+        args.out.display(),
+        model.n_modes(),
+        reconstructor.name()
+    );
+    Ok(())
+}

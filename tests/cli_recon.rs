@@ -1,0 +1,120 @@
+//! End to end: `lantern recon` recovers the coefficients that made the intensities, and
+//! `lantern analyze mixed` writes its table and plot.
+
+mod common;
+
+use common::{assert_refused, lantern, scratch};
+use npyz::{NpyFile, WriterBuilder};
+
+fn write_f64(path: &std::path::Path, shape: &[u64], data: &[f64]) {
+    let mut w = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(shape)
+        .writer(std::fs::File::create(path).unwrap())
+        .begin_nd()
+        .unwrap();
+    w.extend(data.iter().copied()).unwrap();
+    w.finish().unwrap();
+}
+
+#[test]
+fn recon_recovers_what_eval_made() {
+    let dir = scratch("recon");
+    let model = dir.join("m.npz");
+    assert!(
+        lantern(&[
+            "model",
+            "build",
+            "--pupil-pixels",
+            "32",
+            "--out",
+            model.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    let truth: Vec<f64> = (0..3 * 9).map(|i| 0.25 * ((i as f64) * 1.37).sin()).collect();
+    let c = dir.join("c.npy");
+    write_f64(&c, &[3, 9], &truth);
+    let y = dir.join("y.npy");
+    assert!(
+        lantern(&[
+            "model",
+            "eval",
+            "--model",
+            model.to_str().unwrap(),
+            "--coefficients",
+            c.to_str().unwrap(),
+            "--out",
+            y.to_str().unwrap()
+        ])
+        .status
+        .success()
+    );
+    // The linear estimate is only first-order right at 0.25 rad: the CLI must give exactly the
+    // library's; the gradient solver must give the truth.
+    let lantern_model = lantern_model::model_file::load_model(&model).unwrap();
+    let linear = lantern_calib::LinearReconstructor::calibrate(
+        &lantern_model,
+        0.01,
+        lantern_calib::Regularisation::Cutoff { fraction: 1e-3 },
+    )
+    .unwrap();
+    let frames: Vec<f64> = NpyFile::new(std::fs::File::open(&y).unwrap())
+        .unwrap()
+        .into_vec()
+        .unwrap();
+    let linear_truth = lantern_model::Reconstructor::reconstruct_batch(&linear, &frames).unwrap();
+    for (method, expected, tolerance) in [("gradient", &truth, 1e-8), ("linear", &linear_truth, 1e-12)] {
+        let out = dir.join(format!("{method}.npy"));
+        let run = lantern(&[
+            "recon",
+            "--model",
+            model.to_str().unwrap(),
+            "--method",
+            method,
+            "--intensities",
+            y.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        let npy = NpyFile::new(std::fs::File::open(&out).unwrap()).unwrap();
+        assert_eq!(npy.shape(), &[3, 9]);
+        let got: Vec<f64> = npy.into_vec().unwrap();
+        let worst = got.iter().zip(expected).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        assert!(worst < tolerance, "{method}: worst coefficient error {worst:e}");
+    }
+    let wrong = dir.join("wrong.npy");
+    write_f64(&wrong, &[2, 18], &[0.01; 36]);
+    assert_refused(
+        &lantern(&[
+            "recon",
+            "--model",
+            model.to_str().unwrap(),
+            "--method",
+            "linear",
+            "--intensities",
+            wrong.to_str().unwrap(),
+            "--out",
+            dir.join("o.npy").to_str().unwrap(),
+        ]),
+        &["wrong.npy", "intensities", "[S, 19]"],
+    );
+    let study = dir.join("study");
+    let run = lantern(&[
+        "analyze",
+        "mixed",
+        "--model",
+        model.to_str().unwrap(),
+        "--samples",
+        "60",
+        "--out",
+        study.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let csv = std::fs::read_to_string(study.join("mixed.csv")).unwrap();
+    assert!(csv.lines().any(|l| l.starts_with("gradient,")) && csv.lines().any(|l| l.starts_with("linear,")));
+    assert!(std::fs::metadata(study.join("mixed.png")).unwrap().len() > 1000);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
