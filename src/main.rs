@@ -52,8 +52,8 @@ enum Command {
         /// Recompute the beam propagation even if cached.
         #[arg(long)]
         no_cache: bool,
-        /// Test frames of the reconstruction study (the paper's test set: 12,000).
-        #[arg(long, default_value_t = 12_000)]
+        /// Test frames of the reconstruction study (the paper's test set has 12,000).
+        #[arg(long, default_value_t = 2_000)]
         recon_samples: usize,
     },
     /// Modal coefficients from port intensities (linear or gradient phase retrieval).

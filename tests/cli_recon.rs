@@ -85,6 +85,29 @@ fn recon_recovers_what_eval_made() {
         let worst = got.iter().zip(expected).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
         assert!(worst < tolerance, "{method}: worst coefficient error {worst:e}");
     }
+    // Gerchberg-Saxton through the CLI: right shape, and closer to the truth than flat.
+    let gs = dir.join("gs.npy");
+    let run = lantern(&[
+        "recon",
+        "--model",
+        model.to_str().unwrap(),
+        "--method",
+        "gs",
+        "--intensities",
+        y.to_str().unwrap(),
+        "--out",
+        gs.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let got: Vec<f64> = NpyFile::new(std::fs::File::open(&gs).unwrap())
+        .unwrap()
+        .into_vec()
+        .unwrap();
+    let error: f64 = got.iter().zip(&truth).map(|(a, b)| (a - b).powi(2)).sum();
+    assert!(
+        error < 0.5 * truth.iter().map(|t| t * t).sum::<f64>(),
+        "GS error {error}"
+    );
     let wrong = dir.join("wrong.npy");
     write_f64(&wrong, &[2, 18], &[0.01; 36]);
     assert_refused(

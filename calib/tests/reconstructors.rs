@@ -82,3 +82,27 @@ fn frames_are_checked() {
     assert!(linear.reconstruct_batch(&[0.0; 19 * 3 + 1]).is_err());
     assert_eq!(linear.reconstruct_batch(&vec![0.05; 19 * 3]).unwrap().len(), 27);
 }
+
+/// Gerchberg-Saxton is biased by the lantern's spatial filtering (the true phase is not its fixed
+/// point), as the paper found, but on the paper's draw it beats the linear reconstructor.
+#[test]
+fn gerchberg_saxton_beats_linear_on_mixtures() {
+    use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
+    let model = paper_model();
+    let linear = LinearReconstructor::calibrate(&model, 1e-2, Regularisation::Cutoff { fraction: 1e-3 }).unwrap();
+    let gs = GerchbergSaxton::new(&model, GsSettings::default(), None).unwrap();
+    let mut rng = StdRng::seed_from_u64(11);
+    let (mut e_linear, mut e_gs) = (0.0, 0.0);
+    for _ in 0..40 {
+        let c = draw(&mut rng, 9, 1.0);
+        let y = model.intensities(&c);
+        let err = |r: Vec<f64>| r.iter().zip(&c).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+        e_linear += err(linear.reconstruct(&y).unwrap());
+        e_gs += err(gs.reconstruct(&y).unwrap());
+    }
+    let (rms_linear, rms_gs) = ((e_linear / 40.0).sqrt(), (e_gs / 40.0).sqrt());
+    assert!(
+        rms_gs < 0.85 * rms_linear,
+        "GS {rms_gs:.3} rad vs linear {rms_linear:.3} rad"
+    );
+}

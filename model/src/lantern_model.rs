@@ -47,8 +47,8 @@ pub struct LanternModel {
 #[derive(Debug, Clone)]
 pub struct Workspace {
     phase: Vec<f64>,
-    cos: Vec<f64>,
-    sin: Vec<f64>,
+    pub(crate) cos: Vec<f64>,
+    pub(crate) sin: Vec<f64>,
     /// Port (or basis) amplitudes.
     amplitudes: Vec<C64>,
 }
@@ -219,6 +219,17 @@ impl LanternModel {
     /// Pupil pixels along a side, `P`.
     pub fn pupil_pixels(&self) -> usize {
         self.pupil_pixels
+    }
+
+    /// Modes on the active pixels `[M x K]` (`K` padded to a multiple of 8 with zeros).
+    pub(crate) fn modes_active(&self) -> &[f64] {
+        &self.modes_active
+    }
+
+    /// The adjoint of the pupil-to-ports operator on the active pixels:
+    /// `out[k] = sum_n conj(T_nk a_k) v_n` (`out` padded like the modes).
+    pub fn adjoint_ports(&self, v: &[C64], out: &mut [C64]) {
+        self.ports.adjoint(v, out);
     }
 
     /// Pupil pixels with non-zero amplitude.

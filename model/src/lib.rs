@@ -10,6 +10,7 @@ pub mod dense;
 pub mod error;
 pub mod fibre_modes;
 pub mod fraunhofer;
+pub mod gerchberg_saxton;
 pub mod gradient_retrieval;
 pub mod grid;
 pub mod ideal_lantern;

@@ -135,6 +135,33 @@ const APPLY_TILE: usize = 8;
 /// Groups of ports one pass of [`jacobian_kernel`] contracts.
 const JACOBIAN_TILE: usize = 4;
 
+impl PortLayout {
+    /// The adjoint: `out[k] = sum_n conj(op_nk) v_n` for every (padded) pixel.
+    pub fn adjoint(&self, v: &[C64], out: &mut [C64]) {
+        assert!(v.len() == self.rows && out.len() == self.pixels);
+        // Re(conj(T) v) = Tr vr + Ti vi, Im(conj(T) v) = Tr vi - Ti vr: per lane entry, the
+        // weights of its real and imaginary outputs.
+        let per_pixel = self.per_pixel();
+        let mut to_re = vec![Lane::default(); per_pixel];
+        let mut to_im = vec![Lane::default(); per_pixel];
+        for (n, z) in v.iter().enumerate() {
+            let ((lr, sr), (li, si)) = slots(self.full, n);
+            to_re[lr].0[sr] = z.re;
+            to_im[lr].0[sr] = z.im;
+            to_re[li].0[si] = z.im;
+            to_im[li].0[si] = -z.re;
+        }
+        for (o, lanes) in out.iter_mut().zip(self.lanes.chunks_exact(per_pixel)) {
+            let (mut re, mut im) = (Lane::default(), Lane::default());
+            for (g, t) in lanes.iter().enumerate() {
+                re = re.add_product::<false>(t, &to_re[g]);
+                im = im.add_product::<false>(t, &to_im[g]);
+            }
+            *o = C64::new(re.0.iter().sum(), im.0.iter().sum());
+        }
+    }
+}
+
 multiversion! {
     fn apply_dispatch(lanes: &[Lane], per_pixel: usize, tile: (usize, usize), cos: &[f64], sin: &[f64], sums: &mut [Lane]) => apply_kernel
 }
@@ -258,6 +285,12 @@ mod tests {
             let z: Vec<f64> = (0..modes * padded).map(|i| if i % padded < pixels { value(i, 0.5) } else { 0.0 }).collect();
             let mut v = vec![C64::default(); rows];
             layout.apply(&cos, &sin, &mut v);
+            let mut adjoint = vec![C64::default(); padded];
+            layout.adjoint(&v, &mut adjoint);
+            for k in 0..pixels {
+                let want: C64 = (0..rows).map(|n| (op[n * pixels + k] * weight[k]).conj() * v[n]).sum();
+                prop_assert!((adjoint[k] - want).norm() < 1e-12 * (1.0 + want.norm()));
+            }
             let mut jac = vec![0.0; rows * modes];
             layout.jacobian(&z, &cos, &sin, &v, &mut jac);
             for n in 0..rows {

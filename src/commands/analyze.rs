@@ -8,6 +8,7 @@ use clap::{Args, Subcommand};
 use lantern_calib::{LinearReconstructor, Regularisation};
 use lantern_model::LanternModel;
 use lantern_model::Reconstructor;
+use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 use lantern_model::model_file::load_model;
 use rand::SeedableRng;
@@ -94,7 +95,8 @@ pub fn mixed_study(
         ..GradientSettings::default()
     };
     let gradient = GradientRetrieval::new(model, settings, Some(&linear));
-    let methods: [&dyn Reconstructor; 2] = [&linear, &gradient];
+    let gs = GerchbergSaxton::new(model, GsSettings::default(), None)?;
+    let methods: [&dyn Reconstructor; 3] = [&linear, &gs, &gradient];
     let input_rms: Vec<f64> = truth
         .chunks_exact(m)
         .map(|c| c.iter().map(|v| v * v).sum::<f64>().sqrt())

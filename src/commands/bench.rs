@@ -12,6 +12,7 @@ use crate::commands::analyze::paper_draw;
 use crate::commands::model::build_ideal;
 use lantern_calib::{LinearReconstructor, Regularisation};
 use lantern_model::Reconstructor;
+use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 
 #[derive(Args)]
@@ -62,6 +63,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     let (model, optics) = (&built.model, &built.optics);
     let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
     let phase_retrieval = GradientRetrieval::new(model, GradientSettings::default(), Some(&linear));
+    let gs = GerchbergSaxton::new(model, GsSettings::default(), None)?;
     // Frames of the paper's test distribution.
     let frames = model.intensities_batch(&paper_draw(64, args.modes, 1.0, 7));
     let (n, m) = (model.n_ports(), model.n_modes());
@@ -132,7 +134,16 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         let gradient_us = median_us(args.samples, || {
             black_box(phase_retrieval.reconstruct_checked(black_box(next())));
         });
+        let gs_us = median_us(args.samples, || {
+            black_box(gs.reconstruct_checked(black_box(next())));
+        });
         vec![
+            Row {
+                path: "Gerchberg-Saxton reconstruction (100 iterations)",
+                ours: gs_us,
+                baseline_name: "one intensities evaluation",
+                baseline: intensities,
+            },
             Row {
                 path: "linear reconstruction",
                 ours: linear_us,

@@ -6,6 +6,7 @@ use clap::{Args, ValueEnum};
 use lantern_calib::{LinearReconstructor, Regularisation};
 use lantern_model::Reconstructor;
 use lantern_model::array_io::{Array, read_npy, write_npy};
+use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings, Weighting};
 use lantern_model::model_file::load_model;
 
@@ -17,6 +18,8 @@ pub enum Method {
     Linear,
     /// Levenberg-Marquardt on the exact Jacobian, warm-started from the linear estimate.
     Gradient,
+    /// Gerchberg-Saxton on the collapsed model.
+    Gs,
 }
 
 #[derive(Args)]
@@ -44,6 +47,9 @@ pub struct ReconArgs {
     /// Weight the misfit for photon noise (1 / intensity).
     #[arg(long)]
     pub photon_weighting: bool,
+    /// Gerchberg-Saxton iterations.
+    #[arg(long, default_value_t = GsSettings::default().max_iterations)]
+    pub gs_iterations: usize,
     /// Seed of the extra starts.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -78,9 +84,15 @@ pub fn run(args: &ReconArgs) -> Result<(), CliError> {
         ..GradientSettings::default()
     };
     let gradient = GradientRetrieval::new(&model, settings, Some(&linear));
+    let gs_settings = GsSettings {
+        max_iterations: args.gs_iterations,
+        ..GsSettings::default()
+    };
+    let gs = GerchbergSaxton::new(&model, gs_settings, None)?;
     let reconstructor: &dyn Reconstructor = match args.method {
         Method::Linear => &linear,
         Method::Gradient => &gradient,
+        Method::Gs => &gs,
     };
     let coefficients = reconstructor.reconstruct_batch(&frames.data)?;
     let s = frames.data.len() / n;

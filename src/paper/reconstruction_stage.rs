@@ -37,7 +37,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     }
     let markdown = format!(
         "{} random mixtures of the 9 modes, noise free. `linear`: push-pull interaction matrix \
-         (0.01 rad), SVD pseudo-inverse; `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
+         (0.01 rad), SVD pseudo-inverse; `gs`: Gerchberg-Saxton on the collapsed model (100 iterations, from flat); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
          linear estimate and {} seeded extra starts (tried while the misfit is not yet zero), the best misfit kept.\n\n{rows}\n{figures}\
          Tables: `mixed_ideal.csv`, `mixed_bpm.csv` (residual RMS per bin of input RMS).\n",
         ctx.recon_samples,
