@@ -60,14 +60,45 @@ pub fn line_plot(path: &Path, axes: &LineAxes, series: &[Series]) -> Result<(), 
     register_font();
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
+    draw_lines(&root, axes, series, false, path)?;
+    root.present().map_err(|e| plot_error(path, e))
+}
+
+/// A grid of line plots, `columns` wide; in each panel the first series is drawn bold and the
+/// others thin (the injected mode against the cross-talk of a linearity curve).
+pub fn line_panels(
+    path: &Path,
+    title: &str,
+    panels: &[(LineAxes, Vec<Series>)],
+    columns: usize,
+) -> Result<(), CliError> {
+    register_font();
+    let rows = panels.len().div_ceil(columns);
+    let root = BitMapBackend::new(path, ((columns * 420) as u32, (rows * 340 + 40) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
+    let root = root.titled(title, (SANS, 22)).map_err(|e| plot_error(path, e))?;
+    for ((axes, series), area) in panels.iter().zip(root.split_evenly((rows, columns)).iter()) {
+        draw_lines(area, axes, series, true, path)?;
+    }
+    root.present().map_err(|e| plot_error(path, e))
+}
+
+fn draw_lines(
+    area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
+    axes: &LineAxes,
+    series: &[Series],
+    highlight_first: bool,
+    path: &Path,
+) -> Result<(), CliError> {
     let (x0, x1) = padded_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)), false);
     let (y0, y1) = padded_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)), axes.log_y);
-    let mut builder = ChartBuilder::on(&root);
+    let (caption, labels) = if highlight_first { (16, 13) } else { (24, 16) };
+    let mut builder = ChartBuilder::on(area);
     builder
-        .caption(axes.title, (SANS, 24))
-        .margin(15)
-        .x_label_area_size(45)
-        .y_label_area_size(80);
+        .caption(axes.title, (SANS, caption))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(70);
     macro_rules! draw {
         ($chart:expr) => {{
             let mut chart = $chart;
@@ -82,23 +113,27 @@ pub fn line_plot(path: &Path, axes: &LineAxes, series: &[Series]) -> Result<(), 
                         format!("{v:.3}")
                     }
                 })
-                .label_style((SANS, 16))
+                .label_style((SANS, labels))
                 .draw()
                 .map_err(|e| plot_error(path, e))?;
             for (i, s) in series.iter().enumerate() {
-                let color = Palette99::pick(i).to_rgba();
+                let (color, width) = match (highlight_first, i) {
+                    (true, 0) => (BLACK.to_rgba(), 3),
+                    (true, _) => (Palette99::pick(i).mix(0.6), 1),
+                    (false, _) => (Palette99::pick(i).to_rgba(), 2),
+                };
                 chart
-                    .draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2)))
+                    .draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(width)))
                     .map_err(|e| plot_error(path, e))?
                     .label(s.name.clone())
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
-                if s.points.len() <= 60 {
+                if s.points.len() <= 60 && !highlight_first {
                     chart
                         .draw_series(s.points.iter().map(|&p| Circle::new(p, 4, color.filled())))
                         .map_err(|e| plot_error(path, e))?;
                 }
             }
-            if series.len() > 1 {
+            if series.len() > 1 && !highlight_first {
                 chart
                     .configure_series_labels()
                     .label_font((SANS, 16))
@@ -122,7 +157,7 @@ pub fn line_plot(path: &Path, axes: &LineAxes, series: &[Series]) -> Result<(), 
                 .map_err(|e| plot_error(path, e))?
         );
     }
-    root.present().map_err(|e| plot_error(path, e))
+    Ok(())
 }
 
 /// Vertical bars, one a label.

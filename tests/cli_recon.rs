@@ -139,5 +139,40 @@ fn recon_recovers_what_eval_made() {
     let csv = std::fs::read_to_string(study.join("mixed.csv")).unwrap();
     assert!(csv.lines().any(|l| l.starts_with("gradient,")) && csv.lines().any(|l| l.starts_with("linear,")));
     assert!(std::fs::metadata(study.join("mixed.png")).unwrap().len() > 1000);
+    let sweep = dir.join("sweep");
+    let run = lantern(&[
+        "analyze",
+        "linearity",
+        "--model",
+        model.to_str().unwrap(),
+        "--steps",
+        "5",
+        "--out",
+        sweep.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let csv = std::fs::read_to_string(sweep.join("linearity.csv")).unwrap();
+    assert_eq!(
+        csv.lines().count(),
+        1 + 3 * 9 * 5,
+        "header + methods x modes x amplitudes"
+    );
+    // Gradient retrieval is exact on each sweep point: recovered = injected.
+    for line in csv.lines().filter(|l| l.starts_with("gradient,")) {
+        let f: Vec<f64> = line.split(',').skip(1).map(|v| v.parse().unwrap()).collect();
+        let (mode, injected) = (f[0] as usize, f[1]);
+        for (k, value) in f[2..].iter().enumerate() {
+            let want = if k == mode { injected } else { 0.0 };
+            assert!((value - want).abs() < 1e-6, "{line}");
+        }
+    }
+    for method in ["linear", "gs", "gradient"] {
+        assert!(
+            std::fs::metadata(sweep.join(format!("linearity_{method}.png")))
+                .unwrap()
+                .len()
+                > 1000
+        );
+    }
     std::fs::remove_dir_all(&dir).unwrap();
 }

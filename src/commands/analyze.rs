@@ -1,6 +1,7 @@
-//! `lantern analyze mixed`: residual wavefront RMS against input RMS on random mixtures of the
-//! model's modes (the paper's draw: a uniform coefficient per mode, the vector rescaled to an RMS
-//! drawn uniformly from [0, max]), for every reconstructor; CSV and PNG.
+//! `lantern analyze`: the paper's reconstructor studies, for every reconstructor, as CSV and PNG.
+//! `mixed`: residual wavefront RMS against input RMS on random mixtures of the model's modes (the
+//! paper's draw: a uniform coefficient per mode, the vector rescaled to an RMS drawn uniformly from
+//! [0, max]). `linearity`: each mode swept alone, injected against recovered for all modes.
 
 use std::path::PathBuf;
 
@@ -16,12 +17,35 @@ use rand::rngs::StdRng;
 use rand_distr::{Distribution, Uniform};
 
 use crate::cli_error::CliError;
-use crate::plot::{LineAxes, Series, line_plot};
+use crate::model_card::ModelCard;
+use crate::plot::{LineAxes, Series, line_panels, line_plot};
+use lantern_model::zernike::noll_name;
 
 #[derive(Subcommand)]
 pub enum AnalyzeCommand {
     /// Residual RMS vs input RMS on random mixtures, every method.
     Mixed(MixedArgs),
+    /// Each mode swept from -max to +max alone: injected vs recovered, every method.
+    Linearity(LinearityArgs),
+}
+
+#[derive(Args)]
+pub struct LinearityArgs {
+    #[arg(long)]
+    pub model: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Amplitudes per mode.
+    #[arg(long, default_value_t = 41)]
+    pub steps: usize,
+    /// Largest amplitude (rad).
+    #[arg(long, default_value_t = 1.0)]
+    pub max_rad: f64,
+    /// Extra starts of the gradient solver.
+    #[arg(long, default_value_t = GradientSettings::default().extra_starts)]
+    pub starts: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
 #[derive(Args)]
@@ -71,6 +95,24 @@ pub struct MixedStudy {
     pub overall: Vec<(String, f64)>,
 }
 
+/// Calls `f` with every reconstructor calibrated on `model`: linear, Gerchberg-Saxton, gradient.
+pub fn with_reconstructors<T>(
+    model: &LanternModel,
+    starts: usize,
+    seed: u64,
+    f: impl FnOnce(&[&dyn Reconstructor]) -> Result<T, CliError>,
+) -> Result<T, CliError> {
+    let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
+    let settings = GradientSettings {
+        extra_starts: starts,
+        seed,
+        ..GradientSettings::default()
+    };
+    let gradient = GradientRetrieval::new(model, settings, Some(&linear));
+    let gs = GerchbergSaxton::new(model, GsSettings::default(), None)?;
+    f(&[&linear, &gs, &gradient])
+}
+
 /// Residual RMS of every reconstructor on the paper's draw, binned by input RMS.
 pub fn mixed_study(
     model: &LanternModel,
@@ -88,15 +130,19 @@ pub fn mixed_study(
     let m = model.n_modes();
     let truth = paper_draw(samples, m, max_rms, seed);
     let intensities = model.intensities_batch(&truth);
-    let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
-    let settings = GradientSettings {
-        extra_starts: starts,
-        seed,
-        ..GradientSettings::default()
-    };
-    let gradient = GradientRetrieval::new(model, settings, Some(&linear));
-    let gs = GerchbergSaxton::new(model, GsSettings::default(), None)?;
-    let methods: [&dyn Reconstructor; 3] = [&linear, &gs, &gradient];
+    with_reconstructors(model, starts, seed, |methods| {
+        mixed_of(methods, m, &truth, &intensities, max_rms, bins)
+    })
+}
+
+fn mixed_of(
+    methods: &[&dyn Reconstructor],
+    m: usize,
+    truth: &[f64],
+    intensities: &[f64],
+    max_rms: f64,
+    bins: usize,
+) -> Result<MixedStudy, CliError> {
     let input_rms: Vec<f64> = truth
         .chunks_exact(m)
         .map(|c| c.iter().map(|v| v * v).sum::<f64>().sqrt())
@@ -108,7 +154,7 @@ pub fn mixed_study(
         overall: Vec::new(),
     };
     for method in methods {
-        let recovered = method.reconstruct_batch(&intensities)?;
+        let recovered = method.reconstruct_batch(intensities)?;
         let residual: Vec<f64> = recovered
             .chunks_exact(m)
             .zip(truth.chunks_exact(m))
@@ -156,8 +202,94 @@ pub fn plot_mixed(path: &std::path::Path, study: &MixedStudy) -> Result<(), CliE
     )
 }
 
+/// Names of a model's modes from its card (`tip (Noll 2)`), else `mode k`.
+pub fn mode_names(model_path: &std::path::Path, m: usize) -> Vec<String> {
+    let nolls = ModelCard::load_beside(model_path)
+        .map(|c| c.noll_modes)
+        .filter(|n| n.len() == m);
+    (0..m)
+        .map(|k| match &nolls {
+            Some(n) => format!("{} (Noll {})", noll_name(n[k]), n[k]),
+            None => format!("mode {k}"),
+        })
+        .collect()
+}
+
+/// Injected against recovered coefficients of every mode swept alone: the CSV rows and one panel
+/// grid per method.
+pub fn linearity(model: &LanternModel, names: &[String], args: &LinearityArgs) -> Result<(), CliError> {
+    if args.steps < 2 || args.max_rad.is_nan() || args.max_rad <= 0.0 {
+        return Err(CliError::Usage("--steps must be >= 2 and --max-rad > 0".into()));
+    }
+    let m = model.n_modes();
+    let amplitudes: Vec<f64> = (0..args.steps)
+        .map(|i| -args.max_rad + 2.0 * args.max_rad * i as f64 / (args.steps - 1) as f64)
+        .collect();
+    let mut injected = Vec::with_capacity(m * args.steps * m);
+    for mode in 0..m {
+        for &a in &amplitudes {
+            injected.extend((0..m).map(|k| if k == mode { a } else { 0.0 }));
+        }
+    }
+    let intensities = model.intensities_batch(&injected);
+    std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
+    let header: Vec<String> = (0..m).map(|k| format!("recovered_{k}")).collect();
+    let mut csv = format!("method,mode,injected_rad,{}\n", header.join(","));
+    with_reconstructors(model, args.starts, args.seed, |methods| {
+        for method in methods {
+            let recovered = method.reconstruct_batch(&intensities)?;
+            let titles: Vec<String> = (0..m).map(|mode| format!("{} injected", names[mode])).collect();
+            let mut panels = Vec::new();
+            for mode in 0..m {
+                let rows = &recovered[mode * args.steps * m..(mode + 1) * args.steps * m];
+                for (a, row) in amplitudes.iter().zip(rows.chunks_exact(m)) {
+                    let values: Vec<String> = row.iter().map(|v| v.to_string()).collect();
+                    csv += &format!("{},{mode},{a},{}\n", method.name(), values.join(","));
+                }
+                // The injected mode first (bold), then the cross-talk into the others.
+                let order = std::iter::once(mode).chain((0..m).filter(move |&k| k != mode));
+                let series = order
+                    .map(|k| Series {
+                        name: names[k].clone(),
+                        points: amplitudes
+                            .iter()
+                            .zip(rows.chunks_exact(m))
+                            .map(|(a, r)| (*a, r[k]))
+                            .collect(),
+                    })
+                    .collect();
+                panels.push((
+                    LineAxes {
+                        title: &titles[mode],
+                        x_label: "injected (rad)",
+                        y_label: "recovered (rad)",
+                        log_y: false,
+                    },
+                    series,
+                ));
+            }
+            let path = args.out.join(format!("linearity_{}.png", method.name()));
+            line_panels(
+                &path,
+                &format!("Linearity, {} reconstructor", method.name()),
+                &panels,
+                3,
+            )?;
+        }
+        Ok(())
+    })?;
+    let path = args.out.join("linearity.csv");
+    std::fs::write(&path, csv).map_err(|e| CliError::io(&path, e))
+}
+
 pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
-    let AnalyzeCommand::Mixed(args) = command;
+    let args = match command {
+        AnalyzeCommand::Mixed(args) => args,
+        AnalyzeCommand::Linearity(args) => {
+            let model = load_model(&args.model)?;
+            return linearity(&model, &mode_names(&args.model, model.n_modes()), args);
+        }
+    };
     let model = load_model(&args.model)?;
     let study = mixed_study(
         &model,
