@@ -2,6 +2,10 @@
 //! `1/2 sum_n w_n (y_n(c) - d_n)^2` between modelled and measured intensities, by
 //! Levenberg-Marquardt steps `(J^T W J + mu diag(J^T W J)) delta = -J^T W r` on the exact Jacobian
 //! (Marquardt 1963), from a warm start and from seeded extra starts; the best misfit wins.
+//!
+//! Focal-plane intensities are nearly blind to the twin image `phi(r) -> -phi(-r)`, which flips
+//! the sign of the even modes (`Z(-r) = Z(r)`: focus, astigmatism, ...) and keeps the odd ones, so
+//! every local solution's twin is tried as a start too.
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
@@ -52,6 +56,33 @@ pub struct GradientRetrieval<'a> {
     model: &'a LanternModel,
     settings: GradientSettings,
     warm_start: Option<&'a dyn Reconstructor>,
+    /// `-1` for the even modes, `+1` for the odd ones: the twin image's sign of each coefficient.
+    twin_signs: Vec<f64>,
+}
+
+/// The twin-image sign of each mode: `-1` where `Z(-r) = Z(r)` on the pupil grid (even), `+1`
+/// where `Z(-r) = -Z(r)` (odd), `0` for modes of no definite parity (left alone).
+pub fn twin_signs(model: &LanternModel) -> Vec<f64> {
+    let p = model.pupil_pixels();
+    model
+        .modes()
+        .chunks_exact(p * p)
+        .map(|z| {
+            let (mut same, mut norm) = (0.0, 0.0);
+            for (i, v) in z.iter().enumerate() {
+                same += v * z[p * p - 1 - i];
+                norm += v * v;
+            }
+            let parity = if norm > 0.0 { same / norm } else { 0.0 };
+            if parity > 0.99 {
+                -1.0
+            } else if parity < -0.99 {
+                1.0
+            } else {
+                0.0
+            }
+        })
+        .collect()
 }
 
 impl<'a> GradientRetrieval<'a> {
@@ -61,7 +92,23 @@ impl<'a> GradientRetrieval<'a> {
             model,
             settings,
             warm_start,
+            twin_signs: twin_signs(model),
         }
+    }
+
+    /// Solves from `start`, then from the twin of the solution found; the better one.
+    fn solve_with_twin(&self, start: &[f64], measured: &[f64], weights: &[f64]) -> (Vec<f64>, f64) {
+        let (c, chi) = self.solve_from(start, measured, weights);
+        if chi < self.settings.tolerance {
+            return (c, chi);
+        }
+        let twin: Vec<f64> = c
+            .iter()
+            .zip(&self.twin_signs)
+            .map(|(v, s)| if *s == 0.0 { *v } else { v * s })
+            .collect();
+        let (t, chi_t) = self.solve_from(&twin, measured, weights);
+        if chi_t < chi { (t, chi_t) } else { (c, chi) }
     }
 
     fn weights(&self, measured: &[f64]) -> Vec<f64> {
@@ -148,7 +195,7 @@ impl Reconstructor for GradientRetrieval<'_> {
         let warm = self
             .warm_start
             .map_or_else(|| vec![0.0; m], |r| r.reconstruct_checked(intensities));
-        let (mut best, mut best_chi) = self.solve_from(&warm, intensities, &weights);
+        let (mut best, mut best_chi) = self.solve_with_twin(&warm, intensities, &weights);
         let mut rng = StdRng::seed_from_u64(self.settings.seed);
         for _ in 0..self.settings.extra_starts {
             if best_chi < self.settings.tolerance {
@@ -157,7 +204,7 @@ impl Reconstructor for GradientRetrieval<'_> {
             let draw: Vec<f64> = (0..m).map(|_| StandardNormal.sample(&mut rng)).collect();
             let norm = draw.iter().map(|v: &f64| v * v).sum::<f64>().sqrt().max(1e-300);
             let start: Vec<f64> = draw.iter().map(|v| v * self.settings.start_radius_rad / norm).collect();
-            let (c, chi) = self.solve_from(&start, intensities, &weights);
+            let (c, chi) = self.solve_with_twin(&start, intensities, &weights);
             if chi < best_chi {
                 (best, best_chi) = (c, chi);
             }

@@ -167,3 +167,16 @@ fn model_file_round_trips_exactly() {
     assert!(relative_error(&back.intensities(&c), &model.intensities(&c)) < 1e-14);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The twin image flips the even Zernikes (Noll 4, 5, 6: n = 2) and keeps the odd ones (n = 1, 3).
+#[test]
+fn twin_image_signs_follow_zernike_parity() {
+    let model = paper_optics(2).collapse().unwrap();
+    let signs = lantern_model::gradient_retrieval::twin_signs(&model);
+    assert_eq!(signs, vec![1.0, 1.0, -1.0, -1.0, -1.0, 1.0, 1.0, 1.0, 1.0]);
+    // And the intensities of a twin pair differ: the lantern breaks the symmetry.
+    let c = coefficients(3, 9, 0.5);
+    let twin: Vec<f64> = c.iter().zip(&signs).map(|(a, s)| a * s).collect();
+    let difference = relative_error(&model.intensities(&twin), &model.intensities(&c));
+    assert!(difference > 1e-3, "{difference}");
+}
