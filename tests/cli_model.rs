@@ -5,21 +5,10 @@ mod common;
 
 use std::path::Path;
 
-use common::{assert_refused, lantern, scratch};
+use common::{assert_refused, lantern, scratch, write_f64};
 
 use npyz::npz::NpzArchive;
 use npyz::{NpyFile, WriterBuilder};
-
-fn write_f64(path: &Path, shape: &[u64], data: &[f64]) {
-    let mut w = npyz::WriteOptions::new()
-        .default_dtype()
-        .shape(shape)
-        .writer(std::fs::File::create(path).unwrap())
-        .begin_nd()
-        .unwrap();
-    w.extend(data.iter().copied()).unwrap();
-    w.finish().unwrap();
-}
 
 fn read_f64(path: &Path) -> (Vec<u64>, Vec<f64>) {
     let npy = NpyFile::new(std::fs::File::open(path).unwrap()).unwrap();

@@ -3,19 +3,8 @@
 
 mod common;
 
-use common::{assert_refused, lantern, scratch};
-use npyz::{NpyFile, WriterBuilder};
-
-fn write_f64(path: &std::path::Path, shape: &[u64], data: &[f64]) {
-    let mut w = npyz::WriteOptions::new()
-        .default_dtype()
-        .shape(shape)
-        .writer(std::fs::File::create(path).unwrap())
-        .begin_nd()
-        .unwrap();
-    w.extend(data.iter().copied()).unwrap();
-    w.finish().unwrap();
-}
+use common::{assert_refused, lantern, scratch, write_f64};
+use npyz::NpyFile;
 
 #[test]
 fn recon_recovers_what_eval_made() {

@@ -1,5 +1,8 @@
 //! Helpers shared by the end-to-end tests.
 
+// Each test binary compiles this module and uses only some of it.
+#![allow(dead_code)]
+
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
@@ -32,4 +35,18 @@ pub fn assert_refused(out: &Output, needles: &[&str]) {
     for n in needles {
         assert!(err.contains(n), "`{err}` should mention `{n}`");
     }
+}
+
+/// Writes a float64 `.npy`.
+pub fn write_f64(path: &std::path::Path, shape: &[u64], data: &[f64]) {
+    use npyz::WriterBuilder;
+    let file = std::fs::File::create(path).unwrap();
+    let mut w = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(shape)
+        .writer(file)
+        .begin_nd()
+        .unwrap();
+    w.extend(data.iter().copied()).unwrap();
+    w.finish().unwrap();
 }
