@@ -56,9 +56,9 @@ enum Command {
         #[arg(long, default_value_t = 2_000)]
         recon_samples: usize,
     },
-    /// Modal coefficients from port intensities (linear or gradient phase retrieval).
+    /// Modal coefficients from port intensities (linear, Gerchberg-Saxton or gradient phase retrieval).
     Recon(commands::recon::ReconArgs),
-    /// Reconstructor studies (residual vs input RMS on random mixtures).
+    /// Reconstructor studies: residual vs input RMS on random mixtures, linearity sweeps.
     Analyze {
         #[command(subcommand)]
         command: commands::analyze::AnalyzeCommand,
