@@ -74,6 +74,7 @@ impl<'a> GerchbergSaxton<'a> {
         let amplitudes: Vec<f64> = measured.iter().map(|d| d.max(0.0).sqrt()).collect();
         let k = self.projection.len() / m;
         let mut back = vec![C64::default(); k];
+        let mut dphi = vec![0.0; k];
         let mut c = start.to_vec();
         let mut replaced = vec![C64::default(); n];
         for iteration in 0..self.settings.max_iterations {
@@ -83,19 +84,13 @@ impl<'a> GerchbergSaxton<'a> {
                 *r = if norm > 0.0 { z * (a / norm) } else { C64::new(*a, 0.0) };
             }
             model.adjoint_ports(&replaced, &mut back);
-            // Phase change of each pixel against the current estimate u = cos + i sin.
-            let mut step = vec![0.0; m];
-            for (p, w) in back.iter().enumerate() {
-                let (cu, su) = (ws.cos[p], ws.sin[p]);
+            // Phase change of each pixel against the current estimate u = cos + i sin, then its
+            // least-squares projection on the modes.
+            for ((d, w), (cu, su)) in dphi.iter_mut().zip(&back).zip(ws.cos.iter().zip(&ws.sin)) {
                 let (re, im) = (w.re * cu + w.im * su, w.im * cu - w.re * su);
-                if re == 0.0 && im == 0.0 {
-                    continue;
-                }
-                let dphi = im.atan2(re);
-                for (a, s) in step.iter_mut().enumerate() {
-                    *s += self.projection[a * k + p] * dphi;
-                }
+                *d = if re == 0.0 && im == 0.0 { 0.0 } else { im.atan2(re) };
             }
+            let step: Vec<f64> = self.projection.chunks_exact(k).map(|row| row.iter().zip(&dphi).map(|(p, d)| p * d).sum()).collect();
             let change = step.iter().map(|s| s * s).sum::<f64>().sqrt();
             for (ci, s) in c.iter_mut().zip(&step) {
                 *ci += s;

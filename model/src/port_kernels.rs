@@ -151,14 +151,24 @@ impl PortLayout {
             to_re[li].0[si] = z.im;
             to_im[li].0[si] = -z.re;
         }
-        for (o, lanes) in out.iter_mut().zip(self.lanes.chunks_exact(per_pixel)) {
-            let (mut re, mut im) = (Lane::default(), Lane::default());
-            for (g, t) in lanes.iter().enumerate() {
-                re = re.add_product::<false>(t, &to_re[g]);
-                im = im.add_product::<false>(t, &to_im[g]);
-            }
-            *o = C64::new(re.0.iter().sum(), im.0.iter().sum());
+        adjoint_dispatch(&self.lanes, per_pixel, &to_re, &to_im, out);
+    }
+}
+
+multiversion! {
+    fn adjoint_dispatch(lanes: &[Lane], per_pixel: usize, to_re: &[Lane], to_im: &[Lane], out: &mut [C64]) => adjoint_kernel
+}
+
+/// Per pixel, the weighted lane sums of the adjoint.
+#[inline(always)]
+fn adjoint_kernel<const FMA: bool>(lanes: &[Lane], per_pixel: usize, to_re: &[Lane], to_im: &[Lane], out: &mut [C64]) {
+    for (o, lanes) in out.iter_mut().zip(lanes.chunks_exact(per_pixel)) {
+        let (mut re, mut im) = (Lane::default(), Lane::default());
+        for (g, t) in lanes.iter().enumerate() {
+            re = re.add_product::<FMA>(t, &to_re[g]);
+            im = im.add_product::<FMA>(t, &to_im[g]);
         }
+        *o = C64::new(re.0.iter().sum(), im.0.iter().sum());
     }
 }
 
