@@ -90,7 +90,11 @@ impl<'a> GerchbergSaxton<'a> {
                 let (re, im) = (w.re * cu + w.im * su, w.im * cu - w.re * su);
                 *d = if re == 0.0 && im == 0.0 { 0.0 } else { im.atan2(re) };
             }
-            let step: Vec<f64> = self.projection.chunks_exact(k).map(|row| row.iter().zip(&dphi).map(|(p, d)| p * d).sum()).collect();
+            let step: Vec<f64> = self
+                .projection
+                .chunks_exact(k)
+                .map(|row| row.iter().zip(&dphi).map(|(p, d)| p * d).sum())
+                .collect();
             let change = step.iter().map(|s| s * s).sum::<f64>().sqrt();
             for (ci, s) in c.iter_mut().zip(&step) {
                 *ci += s;
