@@ -5,7 +5,7 @@ mod common;
 
 use std::path::Path;
 
-use common::{assert_refused, lantern, scratch, write_f64};
+use common::{assert_refused, build_model, lantern, scratch, write_f64};
 
 use npyz::npz::NpzArchive;
 use npyz::{NpyFile, WriterBuilder};
@@ -112,19 +112,7 @@ fn build_eval_info_round_trip() {
 #[test]
 fn bad_input_is_refused_in_one_line() {
     let dir = scratch("bad");
-    let model = dir.join("m.npz");
-    assert!(
-        lantern(&[
-            "model",
-            "build",
-            "--pupil-pixels",
-            "24",
-            "--out",
-            model.to_str().unwrap()
-        ])
-        .status
-        .success()
-    );
+    let model = build_model(&dir, 24);
     let m = model.to_str().unwrap();
     let y = dir.join("y.npy");
     let y = y.to_str().unwrap();

@@ -3,25 +3,28 @@
 
 mod common;
 
-use common::{assert_refused, lantern, scratch, write_f64};
+use common::{assert_refused, build_model, lantern, scratch, write_f64};
 use npyz::NpyFile;
+
+/// `lantern recon` with `method` on a model, intensities and output path.
+fn recon(model: &std::path::Path, method: &str, intensities: &str, out: &str) -> std::process::Output {
+    lantern(&[
+        "recon",
+        "--model",
+        model.to_str().unwrap(),
+        "--method",
+        method,
+        "--intensities",
+        intensities,
+        "--out",
+        out,
+    ])
+}
 
 #[test]
 fn recon_recovers_what_eval_made() {
     let dir = scratch("recon");
-    let model = dir.join("m.npz");
-    assert!(
-        lantern(&[
-            "model",
-            "build",
-            "--pupil-pixels",
-            "32",
-            "--out",
-            model.to_str().unwrap()
-        ])
-        .status
-        .success()
-    );
+    let model = build_model(&dir, 32);
     let truth: Vec<f64> = (0..3 * 9).map(|i| 0.25 * ((i as f64) * 1.37).sin()).collect();
     let c = dir.join("c.npy");
     write_f64(&c, &[3, 9], &truth);
@@ -56,17 +59,7 @@ fn recon_recovers_what_eval_made() {
     let linear_truth = lantern_model::Reconstructor::reconstruct_batch(&linear, &frames).unwrap();
     for (method, expected, tolerance) in [("gradient", &truth, 1e-8), ("linear", &linear_truth, 1e-12)] {
         let out = dir.join(format!("{method}.npy"));
-        let run = lantern(&[
-            "recon",
-            "--model",
-            model.to_str().unwrap(),
-            "--method",
-            method,
-            "--intensities",
-            y.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
+        let run = recon(&model, method, y.to_str().unwrap(), out.to_str().unwrap());
         assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
         let npy = NpyFile::new(std::fs::File::open(&out).unwrap()).unwrap();
         assert_eq!(npy.shape(), &[3, 9]);
@@ -76,17 +69,7 @@ fn recon_recovers_what_eval_made() {
     }
     // Gerchberg-Saxton through the CLI: right shape, and closer to the truth than flat.
     let gs = dir.join("gs.npy");
-    let run = lantern(&[
-        "recon",
-        "--model",
-        model.to_str().unwrap(),
-        "--method",
-        "gs",
-        "--intensities",
-        y.to_str().unwrap(),
-        "--out",
-        gs.to_str().unwrap(),
-    ]);
+    let run = recon(&model, "gs", y.to_str().unwrap(), gs.to_str().unwrap());
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let got: Vec<f64> = NpyFile::new(std::fs::File::open(&gs).unwrap())
         .unwrap()
@@ -100,17 +83,12 @@ fn recon_recovers_what_eval_made() {
     let wrong = dir.join("wrong.npy");
     write_f64(&wrong, &[2, 18], &[0.01; 36]);
     assert_refused(
-        &lantern(&[
-            "recon",
-            "--model",
-            model.to_str().unwrap(),
-            "--method",
+        &recon(
+            &model,
             "linear",
-            "--intensities",
             wrong.to_str().unwrap(),
-            "--out",
             dir.join("o.npy").to_str().unwrap(),
-        ]),
+        ),
         &["wrong.npy", "intensities", "[S, 19]"],
     );
     let study = dir.join("study");

@@ -6,7 +6,8 @@ use std::time::Instant;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use lantern_model::bpm::BpmSettings;
-use lantern_model::bpm_basis::{BasisRun, PortField, default_cache_dir, load_basis, save_basis};
+use lantern_model::bpm_basis::{BasisRun, PortField, default_cache_dir, save_basis};
+use lantern_model::input_basis::InputBasis;
 use lantern_model::lantern_geometry::LanternGeometry;
 use serde_json::json;
 
@@ -182,8 +183,9 @@ pub fn report(
         .map(|i| i.iter().sum::<f64>() * window.weight())
         .collect();
     let gram = if results.len() == run.geometry.ports() {
-        let path = out.to_path_buf();
-        Some(load_basis(&path)?.gram_eigenvalues()?)
+        let fields = results.iter().flat_map(|r| r.field.iter().copied()).collect();
+        let labels = results.iter().map(|r| format!("port {}", r.port)).collect();
+        Some(InputBasis::new(window.clone(), fields, labels)?.gram_eigenvalues()?)
     } else {
         None
     };

@@ -50,3 +50,19 @@ pub fn write_f64(path: &std::path::Path, shape: &[u64], data: &[f64]) {
     w.extend(data.iter().copied()).unwrap();
     w.finish().unwrap();
 }
+
+/// Builds the paper's ideal lantern on `pupil_pixels` pupil pixels into `dir/m.npz`.
+pub fn build_model(dir: &std::path::Path, pupil_pixels: usize) -> PathBuf {
+    let model = dir.join("m.npz");
+    let pixels = pupil_pixels.to_string();
+    let out = lantern(&[
+        "model",
+        "build",
+        "--pupil-pixels",
+        &pixels,
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    model
+}
