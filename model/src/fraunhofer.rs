@@ -36,6 +36,8 @@ pub struct Fraunhofer {
     method: FourierMethod,
     /// Forward normalisation `w_p / (i lambda f)`, converted to fields per square micrometre.
     scale: C64,
+    /// `lambda f` in square metres.
+    lambda_f: f64,
     /// MFT kernels `exp(-2 pi i x u / (lambda f))`: `[focal.nx x pupil.nx]` and `[focal.ny x pupil.ny]`.
     kernel_x: Vec<C64>,
     kernel_y: Vec<C64>,
@@ -102,6 +104,7 @@ impl Fraunhofer {
             focal: focal.clone(),
             method: FourierMethod::Mft,
             scale: C64::new(0.0, -pupil.weight() * UM / lambda_f),
+            lambda_f,
             kernel_x: kernel(focal.xs(), pupil.xs()),
             kernel_y: kernel(focal.ys(), pupil.ys()),
             fft: None,
@@ -127,16 +130,11 @@ impl Fraunhofer {
     /// FFT size `n` for which the focal pitch is exactly `lambda f / (n dx)`, if there is one
     /// large enough to hold both grids.
     fn exact_fft_size(&self) -> Option<usize> {
-        let lambda_f = self.kernel_phase_unit();
+        let lambda_f = self.lambda_f;
         let n = lambda_f / (self.pupil.delta * self.focal.delta * UM);
         let rounded = n.round();
         let big_enough = rounded as usize >= self.pupil.nx.max(self.pupil.ny).max(self.focal.nx).max(self.focal.ny);
         ((n - rounded).abs() < 1e-9 * n && big_enough).then_some(rounded as usize)
-    }
-
-    /// `lambda f` in square metres, recovered from the stored normalisation.
-    fn kernel_phase_unit(&self) -> f64 {
-        self.pupil.weight() * UM / -self.scale.im
     }
 
     /// The pupil grid (metres).
@@ -224,7 +222,7 @@ impl Fraunhofer {
     /// so linear phase ramps before and after a plain DFT give the exact transform.
     fn fft_transform(&self, plan: &FftPlan, field: &[C64], adjoint: bool) -> Vec<C64> {
         let (p, f) = (&self.pupil, &self.focal);
-        let lambda_f = self.kernel_phase_unit();
+        let lambda_f = self.lambda_f;
         let two_pi = 2.0 * std::f64::consts::PI;
         let ramp = |offset: f64, coords: Vec<f64>, sign: f64| -> Vec<C64> {
             coords
