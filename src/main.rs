@@ -55,13 +55,22 @@ enum Command {
         /// Test frames of the reconstruction study (the paper's test set has 12,000).
         #[arg(long, default_value_t = 2_000)]
         recon_samples: usize,
+        /// Training epochs of the neural network (48,000 frames each).
+        #[arg(long, default_value_t = lantern_calib::TrainingSettings::default().epochs)]
+        nn_epochs: usize,
     },
-    /// Modal coefficients from port intensities (linear, Gerchberg-Saxton or gradient phase retrieval).
+    /// Modal coefficients from port intensities (linear, neural network, Gerchberg-Saxton or
+    /// gradient phase retrieval).
     Recon(commands::recon::ReconArgs),
     /// Reconstructor studies: residual vs input RMS on random mixtures, linearity sweeps.
     Analyze {
         #[command(subcommand)]
         command: commands::analyze::AnalyzeCommand,
+    },
+    /// The neural-network reconstructor: train it on a lantern model.
+    Nn {
+        #[command(subcommand)]
+        command: commands::nn::NnCommand,
     },
     /// A lantern's input basis by beam propagation (each port's LP01 back to the entrance).
     Bpm(commands::bpm::BpmArgs),
@@ -80,6 +89,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             cache_dir,
             no_cache,
             recon_samples,
+            nn_epochs,
         } => {
             let bpm = lantern_model::bpm::BpmSettings {
                 dx_um: bpm_dx_um,
@@ -97,11 +107,13 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 bpm,
                 cache_dir,
                 recon_samples,
+                nn_epochs,
             })
         }
         Command::Bpm(args) => commands::bpm::run(&args),
         Command::Recon(args) => commands::recon::run(&args),
         Command::Analyze { command } => commands::analyze::run(&command),
+        Command::Nn { command } => commands::nn::run(&command),
         Command::Bench(args) => commands::bench::run(&args),
     }
 }

@@ -40,6 +40,16 @@ impl Element for f64 {
     }
 }
 
+impl Element for f32 {
+    const NUMPY_NAME: &'static str = "float32";
+    fn accepts(dtype: &DType) -> bool {
+        matches!(dtype, DType::Plain(t) if t.type_char() == TypeChar::Float && t.size_field() == 4)
+    }
+    fn is_finite(&self) -> bool {
+        f32::is_finite(*self)
+    }
+}
+
 impl Element for C64 {
     const NUMPY_NAME: &'static str = "complex128";
     fn accepts(dtype: &DType) -> bool {

@@ -26,6 +26,15 @@ pub trait Reconstructor: Send + Sync {
 
     /// Coefficients `[S x M]` of frames `[S x N]`, in parallel.
     fn reconstruct_batch(&self, intensities: &[f64]) -> Result<Vec<f64>> {
+        self.check_batch(intensities)?;
+        Ok(intensities
+            .par_chunks_exact(self.n_ports())
+            .flat_map_iter(|frame| self.reconstruct_checked(frame))
+            .collect())
+    }
+
+    /// Checks frames `[S x N]`: a whole number of frames, finite values.
+    fn check_batch(&self, intensities: &[f64]) -> Result<()> {
         let n = self.n_ports();
         if intensities.len() % n != 0 {
             return Err(ModelError::Shape {
@@ -38,10 +47,7 @@ pub trait Reconstructor: Send + Sync {
         for (s, frame) in intensities.chunks_exact(n).enumerate() {
             check_intensities(frame, n, s)?;
         }
-        Ok(intensities
-            .par_chunks_exact(n)
-            .flat_map_iter(|frame| self.reconstruct_checked(frame))
-            .collect())
+        Ok(())
     }
 }
 

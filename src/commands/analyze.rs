@@ -6,17 +6,15 @@
 use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
-use lantern_calib::{LinearReconstructor, Regularisation};
+use lantern_calib::{LinearReconstructor, NeuralReconstructor, Regularisation, paper_draw};
 use lantern_model::LanternModel;
 use lantern_model::Reconstructor;
 use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 use lantern_model::model_file::load_model;
-use rand::SeedableRng;
-use rand::rngs::StdRng;
-use rand_distr::{Distribution, Uniform};
 
 use crate::cli_error::CliError;
+use crate::commands::nn::load_network;
 use crate::model_card::ModelCard;
 use crate::plot::{LineAxes, Series, line_panels, line_plot};
 use lantern_model::zernike::noll_name;
@@ -46,6 +44,9 @@ pub struct LinearityArgs {
     pub starts: usize,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Network weights (.npz of `lantern nn train`): the network is studied too.
+    #[arg(long)]
+    pub net: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -68,21 +69,9 @@ pub struct MixedArgs {
     pub starts: usize,
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-}
-
-/// The paper's test draw of `samples` coefficient vectors `[S x M]`.
-pub fn paper_draw(samples: usize, m: usize, max_rms: f64, seed: u64) -> Vec<f64> {
-    let mut rng = StdRng::seed_from_u64(seed);
-    let coefficient = Uniform::new(-1.0, 1.0).expect("a valid range");
-    let rms = Uniform::new(0.0, max_rms).expect("a valid range");
-    let mut out = Vec::with_capacity(samples * m);
-    for _ in 0..samples {
-        let c: Vec<f64> = (0..m).map(|_| coefficient.sample(&mut rng)).collect();
-        let norm = c.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
-        let target = rms.sample(&mut rng);
-        out.extend(c.iter().map(|v| v * target / norm));
-    }
-    out
+    /// Network weights (.npz of `lantern nn train`): the network is studied too.
+    #[arg(long)]
+    pub net: Option<PathBuf>,
 }
 
 /// Result of a mixed-mode study.
@@ -95,22 +84,40 @@ pub struct MixedStudy {
     pub overall: Vec<(String, f64)>,
 }
 
-/// Calls `f` with every reconstructor calibrated on `model`: linear, Gerchberg-Saxton, gradient.
+/// Which reconstructors a study runs, beyond the linear and Gerchberg-Saxton ones.
+#[derive(Clone, Copy)]
+pub struct Methods<'a> {
+    /// Extra starts of the gradient solver.
+    pub starts: usize,
+    /// Seed of those starts.
+    pub seed: u64,
+    /// A trained network: studied too, and the gradient solver's warm start.
+    pub network: Option<&'a NeuralReconstructor>,
+}
+
+/// Calls `f` with every reconstructor calibrated on `model`: linear, the network if given,
+/// Gerchberg-Saxton, gradient (warm-started from the network if given, else from linear).
 pub fn with_reconstructors<T>(
     model: &LanternModel,
-    starts: usize,
-    seed: u64,
+    methods: Methods,
     f: impl FnOnce(&[&dyn Reconstructor]) -> Result<T, CliError>,
 ) -> Result<T, CliError> {
     let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
     let settings = GradientSettings {
-        extra_starts: starts,
-        seed,
+        extra_starts: methods.starts,
+        seed: methods.seed,
         ..GradientSettings::default()
     };
-    let gradient = GradientRetrieval::new(model, settings, Some(&linear));
+    let warm_start: &dyn Reconstructor = match methods.network {
+        Some(network) => network,
+        None => &linear,
+    };
+    let gradient = GradientRetrieval::new(model, settings, Some(warm_start));
     let gs = GerchbergSaxton::new(model, GsSettings::default(), None)?;
-    f(&[&linear, &gs, &gradient])
+    match methods.network {
+        Some(network) => f(&[&linear, network, &gs, &gradient]),
+        None => f(&[&linear, &gs, &gradient]),
+    }
 }
 
 /// Residual RMS of every reconstructor on the paper's draw, binned by input RMS.
@@ -119,8 +126,7 @@ pub fn mixed_study(
     samples: usize,
     max_rms: f64,
     bins: usize,
-    starts: usize,
-    seed: u64,
+    methods: Methods,
 ) -> Result<MixedStudy, CliError> {
     if samples == 0 || bins == 0 || max_rms.is_nan() || max_rms <= 0.0 {
         return Err(CliError::Usage(
@@ -128,10 +134,10 @@ pub fn mixed_study(
         ));
     }
     let m = model.n_modes();
-    let truth = paper_draw(samples, m, max_rms, seed);
+    let truth = paper_draw(samples, m, max_rms, methods.seed)?;
     let intensities = model.intensities_batch(&truth);
-    with_reconstructors(model, starts, seed, |methods| {
-        mixed_of(methods, m, &truth, &intensities, max_rms, bins)
+    with_reconstructors(model, methods, |reconstructors| {
+        mixed_of(reconstructors, m, &truth, &intensities, max_rms, bins)
     })
 }
 
@@ -217,7 +223,12 @@ pub fn mode_names(model_path: &std::path::Path, m: usize) -> Vec<String> {
 
 /// Injected against recovered coefficients of every mode swept alone: the CSV rows and one panel
 /// grid per method.
-pub fn linearity(model: &LanternModel, names: &[String], args: &LinearityArgs) -> Result<(), CliError> {
+pub fn linearity(
+    model: &LanternModel,
+    names: &[String],
+    args: &LinearityArgs,
+    network: Option<&NeuralReconstructor>,
+) -> Result<(), CliError> {
     if args.steps < 2 || args.max_rad.is_nan() || args.max_rad <= 0.0 {
         return Err(CliError::Usage("--steps must be >= 2 and --max-rad > 0".into()));
     }
@@ -235,8 +246,13 @@ pub fn linearity(model: &LanternModel, names: &[String], args: &LinearityArgs) -
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
     let header: Vec<String> = (0..m).map(|k| format!("recovered_{k}")).collect();
     let mut csv = format!("method,mode,injected_rad,{}\n", header.join(","));
-    with_reconstructors(model, args.starts, args.seed, |methods| {
-        for method in methods {
+    let methods = Methods {
+        starts: args.starts,
+        seed: args.seed,
+        network,
+    };
+    with_reconstructors(model, methods, |reconstructors| {
+        for method in reconstructors {
             let recovered = method.reconstruct_batch(&intensities)?;
             let titles: Vec<String> = (0..m).map(|mode| format!("{} injected", names[mode])).collect();
             let mut panels = Vec::new();
@@ -287,18 +303,23 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         AnalyzeCommand::Mixed(args) => args,
         AnalyzeCommand::Linearity(args) => {
             let model = load_model(&args.model)?;
-            return linearity(&model, &mode_names(&args.model, model.n_modes()), args);
+            let network = args.net.as_deref().map(|path| load_network(path, &model)).transpose()?;
+            return linearity(
+                &model,
+                &mode_names(&args.model, model.n_modes()),
+                args,
+                network.as_ref(),
+            );
         }
     };
     let model = load_model(&args.model)?;
-    let study = mixed_study(
-        &model,
-        args.samples,
-        args.max_rms_rad,
-        args.bins,
-        args.starts,
-        args.seed,
-    )?;
+    let network = args.net.as_deref().map(|path| load_network(path, &model)).transpose()?;
+    let methods = Methods {
+        starts: args.starts,
+        seed: args.seed,
+        network: network.as_ref(),
+    };
+    let study = mixed_study(&model, args.samples, args.max_rms_rad, args.bins, methods)?;
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
     let csv_path = args.out.join("mixed.csv");
     std::fs::write(&csv_path, &study.csv).map_err(|e| CliError::io(&csv_path, e))?;

@@ -8,9 +8,10 @@ use clap::Args;
 use lantern_model::Injection;
 
 use crate::cli_error::CliError;
-use crate::commands::analyze::paper_draw;
 use crate::commands::model::build_ideal;
-use lantern_calib::{LinearReconstructor, Regularisation};
+use crate::commands::nn::load_network;
+use lantern_calib::network_training::initial_network;
+use lantern_calib::{LinearReconstructor, Regularisation, TrainingSettings};
 use lantern_model::Reconstructor;
 use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
@@ -26,6 +27,9 @@ pub struct BenchArgs {
     /// Number of sensed modes.
     #[arg(long, default_value_t = 9)]
     modes: usize,
+    /// Trained network weights to time (default: the paper's architecture, initial weights).
+    #[arg(long)]
+    net: Option<std::path::PathBuf>,
 }
 
 /// Median time per call in microseconds: each sample times enough calls to last about 2 ms.
@@ -64,8 +68,19 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
     let phase_retrieval = GradientRetrieval::new(model, GradientSettings::default(), Some(&linear));
     let gs = GerchbergSaxton::new(model, GsSettings::default(), None)?;
+    let network = match &args.net {
+        Some(path) => load_network(path, model)?,
+        None => {
+            let widths: Vec<usize> = [model.n_ports()]
+                .into_iter()
+                .chain(TrainingSettings::default().hidden)
+                .chain([model.n_modes()])
+                .collect();
+            initial_network(&widths, 1)?
+        }
+    };
     // Frames of the paper's test distribution.
-    let frames = model.intensities_batch(&paper_draw(64, args.modes, 1.0, 7));
+    let frames = model.intensities_batch(&lantern_calib::paper_draw(64, args.modes, 1.0, 7)?);
     let (n, m) = (model.n_ports(), model.n_modes());
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
@@ -134,6 +149,9 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         let gradient_us = median_us(args.samples, || {
             black_box(phase_retrieval.reconstruct_checked(black_box(next())));
         });
+        let nn_us = median_us(args.samples, || {
+            black_box(network.reconstruct_checked(black_box(next())));
+        });
         let gs_us = median_us(args.samples, || {
             black_box(gs.reconstruct_checked(black_box(next())));
         });
@@ -147,6 +165,12 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
             Row {
                 path: "linear reconstruction",
                 ours: linear_us,
+                baseline_name: "one intensities evaluation",
+                baseline: intensities,
+            },
+            Row {
+                path: "neural-network reconstruction",
+                ours: nn_us,
                 baseline_name: "one intensities evaluation",
                 baseline: intensities,
             },

@@ -4,4 +4,5 @@ pub mod analyze;
 pub mod bench;
 pub mod bpm;
 pub mod model;
+pub mod nn;
 pub mod recon;

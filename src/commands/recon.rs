@@ -11,12 +11,16 @@ use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings, Wei
 use lantern_model::model_file::load_model;
 
 use crate::cli_error::CliError;
+use crate::commands::nn::load_network;
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Method {
     /// Push-pull interaction matrix, SVD pseudo-inverse.
     Linear,
-    /// Levenberg-Marquardt on the exact Jacobian, warm-started from the linear estimate.
+    /// The trained neural network of `lantern nn train` (needs --net).
+    Nn,
+    /// Levenberg-Marquardt on the exact Jacobian, warm-started from the network if --net is
+    /// given, else from the linear estimate.
     Gradient,
     /// Gerchberg-Saxton on the collapsed model.
     Gs,
@@ -29,6 +33,10 @@ pub struct ReconArgs {
     pub model: PathBuf,
     #[arg(long, value_enum)]
     pub method: Method,
+    /// Network weights (.npz of `lantern nn train`): the `nn` method, and the warm start of
+    /// `gradient`.
+    #[arg(long)]
+    pub net: Option<PathBuf>,
     /// Port intensities float64 [S, N] (or one frame [N]).
     #[arg(long)]
     pub intensities: PathBuf,
@@ -83,7 +91,12 @@ pub fn run(args: &ReconArgs) -> Result<(), CliError> {
         },
         ..GradientSettings::default()
     };
-    let gradient = GradientRetrieval::new(&model, settings, Some(&linear));
+    let network = args.net.as_deref().map(|path| load_network(path, &model)).transpose()?;
+    let warm_start: &dyn Reconstructor = match &network {
+        Some(network) => network,
+        None => &linear,
+    };
+    let gradient = GradientRetrieval::new(&model, settings, Some(warm_start));
     let gs_settings = GsSettings {
         max_iterations: args.gs_iterations,
         ..GsSettings::default()
@@ -91,6 +104,9 @@ pub fn run(args: &ReconArgs) -> Result<(), CliError> {
     let gs = GerchbergSaxton::new(&model, gs_settings, None)?;
     let reconstructor: &dyn Reconstructor = match args.method {
         Method::Linear => &linear,
+        Method::Nn => network
+            .as_ref()
+            .ok_or_else(|| CliError::Usage("--method nn needs --net WEIGHTS.npz (from `lantern nn train`)".into()))?,
         Method::Gradient => &gradient,
         Method::Gs => &gs,
     };

@@ -22,6 +22,8 @@ pub struct Context {
     pub cache_dir: Option<PathBuf>,
     /// Test frames of the reconstruction study.
     pub recon_samples: usize,
+    /// Training epochs of the neural network.
+    pub nn_epochs: usize,
 }
 
 impl Context {

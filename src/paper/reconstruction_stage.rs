@@ -1,31 +1,57 @@
 //! Stage 3: wavefront reconstruction on the paper's test distribution (a uniform coefficient per
 //! mode, rescaled to an RMS drawn from [0, 1] rad), for the ideal and the beam-propagated lantern.
 
+use lantern_calib::TrainingSettings;
 use lantern_model::gradient_retrieval::GradientSettings;
 use lantern_model::model_file::load_model;
 use serde_json::json;
 
 use super::{Context, Section};
 use crate::cli_error::CliError;
-use crate::commands::analyze::{LinearityArgs, linearity, mixed_study, mode_names, plot_mixed};
+use crate::commands::analyze::{LinearityArgs, Methods, linearity, mixed_study, mode_names, plot_mixed};
+use crate::commands::nn::{TrainArgs, train};
 
 pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let mut rows = String::from("| lantern | method | residual RMS over [0, 1] rad input (rad) |\n|---|---|---|\n");
     let mut summary = serde_json::Map::new();
     let mut figures = String::new();
+    let mut rows_nn = String::from(
+        "| lantern | residual RMS, 12,000 test frames (rad) | per coefficient (rad) | epochs |\n|---|---|---|---|\n",
+    );
     for (label, file, png) in [
         ("ideal", "lantern_model.npz", "mixed_ideal.png"),
         ("BPM", "bpm_lantern_model.npz", "mixed_bpm.png"),
     ] {
         let model = load_model(&ctx.file(file))?;
-        let study = mixed_study(
-            &model,
-            ctx.recon_samples,
-            1.0,
-            10,
-            GradientSettings::default().extra_starts,
-            ctx.seed,
-        )?;
+        let training = TrainArgs {
+            model: ctx.file(file),
+            out: ctx.file(&format!("nn_{label}.npz")),
+            samples: 48_000,
+            test_samples: 12_000,
+            max_rms_rad: 1.0,
+            hidden: TrainingSettings::default().hidden,
+            epochs: ctx.nn_epochs,
+            batch_size: TrainingSettings::default().batch_size,
+            lr: TrainingSettings::default().learning_rate,
+            final_lr: TrainingSettings::default().final_learning_rate,
+            seed: ctx.seed,
+        };
+        let trained = train(&model, &training)?;
+        let m = model.n_modes() as f64;
+        rows_nn += &format!(
+            "| {label} | {:.3e} | {:.3e} | {} |\n",
+            trained.test_rms_rad,
+            trained.test_rms_rad / m.sqrt(),
+            trained.history.len()
+        );
+        summary.insert(format!("{label}/nn_test_rms_rad"), json!(trained.test_rms_rad));
+        figures += &format!("![{label} network training](nn_{label}.loss.png)\n\n");
+        let methods = Methods {
+            starts: GradientSettings::default().extra_starts,
+            seed: ctx.seed,
+            network: Some(&trained.network),
+        };
+        let study = mixed_study(&model, ctx.recon_samples, 1.0, 10, methods)?;
         plot_mixed(&ctx.file(png), &study)?;
         let csv = ctx.file(&png.replace(".png", ".csv"));
         std::fs::write(&csv, &study.csv).map_err(|e| CliError::io(&csv, e))?;
@@ -41,16 +67,29 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             max_rad: 1.0,
             starts: GradientSettings::default().extra_starts,
             seed: ctx.seed,
+            net: None,
         };
-        linearity(&model, &mode_names(&sweep.model, model.n_modes()), &sweep)?;
-        figures += &format!(
-            "![{label} linearity, linear](linearity_{label}/linearity_linear.png)\n\n![{label} linearity, Gerchberg-Saxton](linearity_{label}/linearity_gs.png)\n\n![{label} linearity, gradient](linearity_{label}/linearity_gradient.png)\n\n"
-        );
+        linearity(
+            &model,
+            &mode_names(&sweep.model, model.n_modes()),
+            &sweep,
+            Some(&trained.network),
+        )?;
+        for (method, title) in [
+            ("linear", "linear"),
+            ("nn", "neural network"),
+            ("gs", "Gerchberg-Saxton"),
+            ("gradient", "gradient"),
+        ] {
+            figures += &format!("![{label} linearity, {title}](linearity_{label}/linearity_{method}.png)\n\n");
+        }
     }
     let markdown = format!(
         "{} random mixtures of the 9 modes, noise free. `linear`: push-pull interaction matrix \
-         (0.01 rad), SVD pseudo-inverse; `gs`: Gerchberg-Saxton on the collapsed model (100 iterations, from flat); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
-         linear estimate and {} seeded extra starts (tried while the misfit is not yet zero), the best misfit kept.\n\n{rows}\n{figures}\
+         (0.01 rad), SVD pseudo-inverse; `nn`: the paper's network (N -> 2000 -> 100 -> 9, ReLU, Adam) \
+         trained on 48,000 frames of the same draw and tested on 12,000 others; `gs`: Gerchberg-Saxton on the collapsed model (100 iterations, from flat); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
+         network's estimate and {} seeded extra starts (tried while the misfit is not yet zero), the best misfit kept.\n\n{rows}\nThe network on its own test set (the paper measured an RMSE of \
+         9.19e-2 rad):\n\n{rows_nn}\n{figures}\
          Tables: `mixed_ideal.csv`, `mixed_bpm.csv` (residual RMS per bin of input RMS); linearity sweeps \
          (each mode alone from -1 to 1 rad; bold: the injected mode) in `linearity_ideal/`, `linearity_BPM/`.\n",
         ctx.recon_samples,

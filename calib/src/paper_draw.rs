@@ -1,0 +1,57 @@
+//! The paper's random aberrations (section 3.2, neural network reconstruction): one coefficient
+//! per mode drawn uniformly from [-1, 1], the vector then rescaled to a total RMS drawn uniformly
+//! from [0, `max_rms_rad`]. Zernikes are unit RMS, so the vector's norm is the wavefront RMS in
+//! radians. The training set of the network, the test sets of `lantern analyze mixed` and the
+//! benchmark frames all come from this draw.
+
+use lantern_model::{ModelError, Result};
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, Uniform};
+
+/// `samples` coefficient vectors `[S x modes]` of the paper's draw, from `seed`.
+pub fn paper_draw(samples: usize, modes: usize, max_rms_rad: f64, seed: u64) -> Result<Vec<f64>> {
+    if !(max_rms_rad.is_finite() && max_rms_rad > 0.0) {
+        return Err(ModelError::Parameter {
+            name: "largest input RMS",
+            value: max_rms_rad,
+            expected: "> 0 rad".into(),
+        });
+    }
+    let mut rng = StdRng::seed_from_u64(seed);
+    let coefficient = Uniform::new(-1.0, 1.0).expect("a valid range");
+    let rms = Uniform::new(0.0, max_rms_rad).expect("a valid range");
+    let mut out = Vec::with_capacity(samples * modes);
+    for _ in 0..samples {
+        let c: Vec<f64> = (0..modes).map(|_| coefficient.sample(&mut rng)).collect();
+        let norm = c.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
+        let target = rms.sample(&mut rng);
+        out.extend(c.iter().map(|v| v * target / norm));
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The RMS of each vector is uniform on [0, max]: its mean is max / 2, its second moment
+    /// max^2 / 3, and the same seed gives the same numbers.
+    #[test]
+    fn rms_is_uniform_and_seeded() {
+        let (s, m) = (20_000, 9);
+        let draw = paper_draw(s, m, 1.0, 3).unwrap();
+        assert_eq!(draw, paper_draw(s, m, 1.0, 3).unwrap());
+        assert_ne!(draw, paper_draw(s, m, 1.0, 4).unwrap());
+        assert!(paper_draw(s, m, 0.0, 3).is_err());
+        let rms: Vec<f64> = draw
+            .chunks(m)
+            .map(|c| c.iter().map(|v| v * v).sum::<f64>().sqrt())
+            .collect();
+        let mean = rms.iter().sum::<f64>() / s as f64;
+        let second = rms.iter().map(|r| r * r).sum::<f64>() / s as f64;
+        assert!((mean - 0.5).abs() < 0.01, "mean RMS {mean}");
+        assert!((second - 1.0 / 3.0).abs() < 0.01, "second moment {second}");
+        assert!(rms.iter().all(|&r| r <= 1.0 + 1e-12));
+    }
+}

@@ -1,0 +1,161 @@
+//! `lantern nn train`: the paper's neural-network reconstructor trained on a lantern model
+//! (48,000 frames of the paper's draw to train, 12,000 to test), with a progress bar, the weights
+//! as `.npz`, and the loss curve as CSV and PNG beside them.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Args, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use lantern_calib::{EpochRecord, FrameSet, NeuralReconstructor, TrainingSettings, train_network};
+use lantern_model::model_file::load_model;
+use lantern_model::{LanternModel, Reconstructor};
+
+use crate::cli_error::CliError;
+use crate::plot::{LineAxes, Series, line_plot};
+
+#[derive(Subcommand)]
+pub enum NnCommand {
+    /// Train the network on simulated frames of a lantern model.
+    Train(TrainArgs),
+}
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Lantern model (.npz).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Weights (.npz); the loss curve goes beside it (.loss.csv, .loss.png).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Training frames (the paper's: 48,000).
+    #[arg(long, default_value_t = 48_000)]
+    pub samples: usize,
+    /// Test frames (the paper's: 12,000).
+    #[arg(long, default_value_t = 12_000)]
+    pub test_samples: usize,
+    /// Largest RMS of the paper's draw (rad).
+    #[arg(long, default_value_t = 1.0)]
+    pub max_rms_rad: f64,
+    /// Hidden layer widths (the paper's: 2000,100).
+    #[arg(long, value_delimiter = ',', default_values_t = TrainingSettings::default().hidden)]
+    pub hidden: Vec<usize>,
+    #[arg(long, default_value_t = TrainingSettings::default().epochs)]
+    pub epochs: usize,
+    #[arg(long, default_value_t = TrainingSettings::default().batch_size)]
+    pub batch_size: usize,
+    /// Adam's learning rate at the first epoch; it decays geometrically to --final-lr.
+    #[arg(long, default_value_t = TrainingSettings::default().learning_rate)]
+    pub lr: f64,
+    #[arg(long, default_value_t = TrainingSettings::default().final_learning_rate)]
+    pub final_lr: f64,
+    /// Seed of the frames, the initial weights and the shuffling.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+}
+
+/// A trained network and how it did.
+pub struct Trained {
+    pub network: NeuralReconstructor,
+    pub history: Vec<EpochRecord>,
+    /// Residual RMS (rad) on the test frames.
+    pub test_rms_rad: f64,
+}
+
+/// Trains on `model` as `args` says, with a progress bar, and writes weights and loss curve.
+pub fn train(model: &LanternModel, args: &TrainArgs) -> Result<Trained, CliError> {
+    if args.samples == 0 || args.test_samples == 0 {
+        return Err(CliError::Usage("--samples and --test-samples must be >= 1".into()));
+    }
+    let train_frames = FrameSet::simulate(model, args.samples, args.max_rms_rad, args.seed)?;
+    // A different seed for the test frames: held out, never trained on.
+    let test_frames = FrameSet::simulate(model, args.test_samples, args.max_rms_rad, args.seed ^ 0x7e57_7e57)?;
+    let settings = TrainingSettings {
+        hidden: args.hidden.clone(),
+        epochs: args.epochs,
+        batch_size: args.batch_size,
+        learning_rate: args.lr,
+        final_learning_rate: args.final_lr,
+        seed: args.seed,
+    };
+    let bar = ProgressBar::new(args.epochs as u64);
+    bar.set_style(
+        ProgressStyle::with_template("nn {bar:30} {pos}/{len} epochs ({elapsed}, eta {eta}) {msg}")
+            .expect("a valid template"),
+    );
+    let (network, history) = train_network(&train_frames, &test_frames, &settings, |record| {
+        bar.set_message(format!(
+            "train {:.3e} rad, test {:.3e} rad",
+            record.train_rms_rad, record.test_rms_rad
+        ));
+        bar.inc(1);
+    })?;
+    bar.finish();
+    let test_rms_rad = test_frames.residual_rms_rad(&network)?;
+    network.save(&args.out)?;
+    write_loss_curve(&args.out, &history)?;
+    Ok(Trained {
+        network,
+        history,
+        test_rms_rad,
+    })
+}
+
+/// `W.loss.csv` and `W.loss.png` beside the weights `W.npz`.
+fn write_loss_curve(weights: &Path, history: &[EpochRecord]) -> Result<(), CliError> {
+    let mut csv = String::from("epoch,learning_rate,train_rms_rad,test_rms_rad\n");
+    for r in history {
+        csv += &format!(
+            "{},{:.6e},{:.6e},{:.6e}\n",
+            r.epoch, r.learning_rate, r.train_rms_rad, r.test_rms_rad
+        );
+    }
+    let csv_path = weights.with_extension("loss.csv");
+    std::fs::write(&csv_path, csv).map_err(|e| CliError::io(&csv_path, e))?;
+    let series = |name: &str, value: fn(&EpochRecord) -> f64| Series {
+        name: name.into(),
+        points: history.iter().map(|r| (r.epoch as f64, value(r))).collect(),
+    };
+    line_plot(
+        &weights.with_extension("loss.png"),
+        &LineAxes {
+            title: "Neural network training (residual wavefront RMS)",
+            x_label: "epoch",
+            y_label: "residual RMS (rad)",
+            log_y: true,
+        },
+        &[series("train", |r| r.train_rms_rad), series("test", |r| r.test_rms_rad)],
+    )
+}
+
+/// Loads a network and checks it reads the model's ports and returns its modes.
+pub fn load_network(path: &Path, model: &LanternModel) -> Result<NeuralReconstructor, CliError> {
+    let network = NeuralReconstructor::load(path)?;
+    if (network.n_ports(), network.n_modes()) != (model.n_ports(), model.n_modes()) {
+        return Err(CliError::Usage(format!(
+            "{}: the network maps {} ports to {} modes but the model has {} ports and {} modes",
+            path.display(),
+            network.n_ports(),
+            network.n_modes(),
+            model.n_ports(),
+            model.n_modes()
+        )));
+    }
+    Ok(network)
+}
+
+pub fn run(command: &NnCommand) -> Result<(), CliError> {
+    match command {
+        NnCommand::Train(args) => {
+            let model = load_model(&args.model)?;
+            let trained = train(&model, args)?;
+            println!(
+                "wrote {} (hidden {:?}); residual RMS on {} test frames: {:.4e} rad",
+                args.out.display(),
+                trained.network.hidden_sizes(),
+                args.test_samples,
+                trained.test_rms_rad
+            );
+            Ok(())
+        }
+    }
+}
