@@ -1,8 +1,12 @@
-//! `lantern-calib`: everything fitted from measurements. So far the linear reconstructor
-//! (push-pull interaction matrix and its regularised inverse); characterization, the SVD fitting
-//! basis, the neural network and port photometry arrive with their issues.
+//! `lantern-calib`: everything fitted from measurements: the linear reconstructor (push-pull
+//! interaction matrix and its regularised inverse), the SVD fitting basis, probe plans and the
+//! characterization of a lantern's propagation matrix from intensity-only probes.
 
+pub mod characterization;
+pub mod error;
 pub mod linear;
 
+pub use characterization::{Characterization, Method, ProbeSet, SolveOptions, characterize};
+pub use error::{CalibError, Result};
 pub use lantern_model;
 pub use linear::{LinearReconstructor, Regularisation};

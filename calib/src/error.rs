@@ -1,0 +1,35 @@
+//! Typed errors of the calibration crate: every failure names what was wrong and what was expected.
+
+use lantern_model::ModelError;
+
+/// Errors raised by `lantern-calib`.
+#[derive(Debug, thiserror::Error)]
+pub enum CalibError {
+    /// Shapes, dtypes, finiteness, parameters and files, as the model crate reports them.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// Fewer probes than the unknowns of one port.
+    #[error("{origin}: {probes} probes for {ports} ports, the solver needs at least {needed} (N^2)")]
+    TooFewProbes {
+        origin: String,
+        probes: usize,
+        ports: usize,
+        needed: usize,
+    },
+    /// The probes do not determine the unknowns (their design matrix is rank deficient).
+    #[error(
+        "{origin}: {what} is rank deficient (smallest/largest eigenvalue {ratio:.1e}); probe with more diverse fields"
+    )]
+    RankDeficient { origin: String, what: String, ratio: f64 },
+    /// The `paper` solver needs one probe per fitting-basis element.
+    #[error(
+        "{origin}: no basis probe (a field along basis element {element} alone) for the `paper` solver; use `lifted` or `cone`"
+    )]
+    MissingBasisProbe { origin: String, element: usize },
+    /// A numerical solver failed.
+    #[error("{0}")]
+    Solver(String),
+}
+
+/// Result alias of the calibration crate.
+pub type Result<T> = std::result::Result<T, CalibError>;
