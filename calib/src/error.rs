@@ -26,6 +26,16 @@ pub enum CalibError {
         "{origin}: no basis probe (a field along basis element {element} alone) for the `paper` solver; use `lifted` or `cone`"
     )]
     MissingBasisProbe { origin: String, element: usize },
+    /// The model has fewer modes than the fitting basis needs (Noll 2..N, `N - 1` modes).
+    #[error(
+        "{origin}: the model has {modes} modes, the fitting basis of {ports} ports needs N - 1 = {needed} (Noll 2..{ports}; `lantern model build --modes {needed}`)"
+    )]
+    TooFewModes {
+        origin: String,
+        modes: usize,
+        ports: usize,
+        needed: usize,
+    },
     /// A numerical solver failed.
     #[error("{0}")]
     Solver(String),

@@ -4,7 +4,10 @@
 
 pub mod characterization;
 pub mod error;
+pub mod fitting_basis;
 pub mod linear;
+pub mod probe_plan;
+pub mod simulation;
 
 pub use characterization::{Characterization, Method, ProbeSet, SolveOptions, characterize};
 pub use error::{CalibError, Result};
