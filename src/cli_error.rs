@@ -8,6 +8,8 @@ use lantern_model::ModelError;
 pub enum CliError {
     #[error(transparent)]
     Model(#[from] ModelError),
+    #[error(transparent)]
+    Calib(#[from] lantern_calib::CalibError),
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,

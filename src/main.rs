@@ -63,6 +63,11 @@ enum Command {
         #[command(subcommand)]
         command: commands::analyze::AnalyzeCommand,
     },
+    /// Characterization: fit a lantern's propagation matrix from intensity-only probes.
+    Calib {
+        #[command(subcommand)]
+        command: commands::calib::CalibCommand,
+    },
     /// A lantern's input basis by beam propagation (each port's LP01 back to the entrance).
     Bpm(commands::bpm::BpmArgs),
     /// Time the hot paths on one core, each against a baseline measured in the same run.
@@ -100,6 +105,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             })
         }
         Command::Bpm(args) => commands::bpm::run(&args),
+        Command::Calib { command } => commands::calib::run(command),
         Command::Recon(args) => commands::recon::run(&args),
         Command::Analyze { command } => commands::analyze::run(&command),
         Command::Bench(args) => commands::bench::run(&args),

@@ -3,5 +3,6 @@
 pub mod analyze;
 pub mod bench;
 pub mod bpm;
+pub mod calib;
 pub mod model;
 pub mod recon;

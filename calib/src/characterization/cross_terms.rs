@@ -15,7 +15,7 @@ use faer::{Col, Mat, Side};
 use lantern_model::C64;
 use rayon::prelude::*;
 
-use super::lifted::pairs;
+use super::lifted::{pairs, require_full_rank};
 use super::probes::ProbeSet;
 use crate::error::{CalibError, Result};
 
@@ -54,10 +54,12 @@ impl CrossTermSystem {
             let diagonal: f64 = (0..n).map(|k| magnitudes[p * n + k].powi(2) * f[k].norm_sqr()).sum();
             probes.intensities()[queries[r] * n + p] - diagonal
         });
+        let gram = psi.transpose() * &psi;
+        require_full_rank(origin, &gram, "the cross-term design of the queries")?;
         Ok(Self {
             n,
             magnitudes,
-            gram: psi.transpose() * &psi,
+            gram,
             rhs: psi.transpose() * &cross,
         })
     }

@@ -53,21 +53,12 @@ impl LiftedSystem {
         let y = Mat::<f64>::from_fn(probes.len(), n, |j, p| probes.intensities()[j * n + p]);
         let gram = phi.transpose() * &phi;
         let rhs = phi.transpose() * &y;
-        let eigenvalues = gram
-            .self_adjoint_eigenvalues(Side::Lower)
-            .map_err(|e| CalibError::Solver(format!("eigenvalues of the lifted Gram matrix: {e:?}")))?;
-        let largest = eigenvalues.iter().copied().fold(0.0, f64::max);
-        let smallest = eigenvalues.iter().copied().fold(f64::INFINITY, f64::min);
-        let ratio = smallest / largest;
-        let rank_error = || CalibError::RankDeficient {
+        let largest = require_full_rank(origin, &gram, "the lifted probe design (fields outer products)")?;
+        let llt = gram.llt(Side::Lower).map_err(|_| CalibError::RankDeficient {
             origin: origin.into(),
-            what: "the lifted probe design (fields outer products)".into(),
-            ratio,
-        };
-        if ratio.is_nan() || ratio <= 1e-15 {
-            return Err(rank_error());
-        }
-        let llt = gram.llt(Side::Lower).map_err(|_| rank_error())?;
+            what: "the lifted probe design (its Cholesky factor)".into(),
+            ratio: 0.0,
+        })?;
         Ok(Self {
             n,
             gram,
@@ -114,6 +105,25 @@ impl LiftedSystem {
             .map(|p| leading_row(&self.constrained(p, iterations)))
             .collect()
     }
+}
+
+/// Checks that a Gram matrix is full rank (eigenvalue ratio above `1e-15`); returns its largest
+/// eigenvalue.
+pub(crate) fn require_full_rank(origin: &str, gram: &Mat<f64>, what: &str) -> Result<f64> {
+    let eigenvalues = gram
+        .self_adjoint_eigenvalues(Side::Lower)
+        .map_err(|e| CalibError::Solver(format!("eigenvalues of {what}: {e:?}")))?;
+    let largest = eigenvalues.iter().copied().fold(0.0, f64::max);
+    let smallest = eigenvalues.iter().copied().fold(f64::INFINITY, f64::min);
+    let ratio = smallest / largest;
+    if ratio.is_nan() || ratio <= 1e-15 {
+        return Err(CalibError::RankDeficient {
+            origin: origin.into(),
+            what: what.into(),
+            ratio,
+        });
+    }
+    Ok(largest)
 }
 
 /// FISTA iterations at most per port.

@@ -12,6 +12,7 @@ mod cross_terms;
 mod lifted;
 mod probes;
 mod refine;
+pub mod study;
 pub mod synthetic;
 
 use lantern_model::C64;
