@@ -36,6 +36,12 @@ pub enum CalibError {
         ports: usize,
         needed: usize,
     },
+    /// A FITS file that this reader refuses.
+    #[error("{path}: {message}")]
+    Fits { path: std::path::PathBuf, message: String },
+    /// Camera frames in which the ports cannot be measured.
+    #[error("{origin}: {message}")]
+    Photometry { origin: String, message: String },
     /// A numerical solver failed.
     #[error("{0}")]
     Solver(String),

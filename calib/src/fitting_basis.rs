@@ -119,6 +119,18 @@ impl FittingBasis {
             .collect()
     }
 
+    /// The propagation matrix of a known lantern in this basis, `A G` `[N x N]`: column `k` is
+    /// the lantern's port amplitudes of basis probe `k` (what characterization recovers).
+    pub fn propagation_of(&self, lantern: &LanternModel) -> Vec<C64> {
+        let mut ws = lantern.workspace();
+        let columns: Vec<Vec<C64>> = self
+            .commands
+            .chunks_exact(self.n_modes)
+            .map(|c| lantern.port_amplitudes_with(c, &mut ws).to_vec())
+            .collect();
+        (0..self.n * self.n).map(|i| columns[i % self.n][i / self.n]).collect()
+    }
+
     /// The pupil-to-fitting-basis operator `G^{-1} B` `[N x P*P]`: a fitted `A` times it is the
     /// fitted lantern's `to_ports`.
     pub fn projector(&self, model: &LanternModel) -> Result<Vec<C64>> {

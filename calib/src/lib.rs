@@ -4,8 +4,10 @@
 
 pub mod characterization;
 pub mod error;
+pub mod fits;
 pub mod fitting_basis;
 pub mod linear;
+pub mod photometry;
 pub mod probe_plan;
 pub mod simulation;
 

@@ -21,9 +21,14 @@ fn every_solver_is_exact_without_noise() {
     }
     // Without refinement: the paper's and the lifted least squares are exact; the cone's
     // Tikhonov term and interior-point tolerance leave a small bias.
-    assert!(error_of(&problem, Method::Paper, false) <= 1e-9);
-    assert!(error_of(&problem, Method::Lifted, false) <= 1e-9);
     assert!(error_of(&problem, Method::Cone, false) <= 1e-2);
+    for n in [7, 19] {
+        let problem = SyntheticProblem::draw(n, n * n, 0.0, 4);
+        for method in [Method::Paper, Method::Lifted] {
+            let error = error_of(&problem, method, false);
+            assert!(error <= 1e-9, "{} unrefined, N = {n}: {error:e}", method.name());
+        }
+    }
 }
 
 /// The targets, as the mean over three draws (the ML error itself varies by about 5 %).

@@ -207,7 +207,7 @@ fn solve(fields: &Array<C64>, intensities: &Path, options: SolveOptions) -> Resu
 }
 
 /// `A.npy`, `A_sigma.npy` and `A.json` beside it.
-fn write_fit(out: &Path, fit: &Characterization) -> Result<(), CliError> {
+pub fn write_fit(out: &Path, fit: &Characterization) -> Result<(), CliError> {
     let n = fit.n;
     let stem = out.file_stem().and_then(|s| s.to_str()).unwrap_or("A");
     let sigma_path = out.with_file_name(format!("{stem}_sigma.npy"));

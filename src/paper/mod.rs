@@ -2,6 +2,7 @@
 //! its files into DIR and returns a report section; the report and a JSON summary close the run.
 
 mod bpm_stage;
+mod characterization_stage;
 mod lantern_stage;
 mod reconstruction_stage;
 
@@ -54,6 +55,7 @@ const STAGES: &[(&str, Stage)] = &[
     ("lantern model", lantern_stage::run),
     ("BPM lantern", bpm_stage::run),
     ("reconstruction", reconstruction_stage::run),
+    ("characterization", characterization_stage::run),
 ];
 
 pub fn run(ctx: Context) -> Result<(), CliError> {

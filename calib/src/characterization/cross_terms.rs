@@ -10,21 +10,25 @@
 //! element 0, `Phi_p0 = 0`, `Phi_pk = -atan2(sin Delta_0k, cos Delta_0k)` (atan2 is the paper's
 //! `sign(sin) acos(cos)` made robust to pairs off the unit circle).
 
-use faer::linalg::solvers::Solve;
-use faer::{Col, Mat, Side};
+use faer::linalg::solvers::SolveLstsq;
+use faer::{Col, Mat};
 use lantern_model::C64;
 use rayon::prelude::*;
 
 use super::lifted::{pairs, require_full_rank};
 use super::probes::ProbeSet;
-use crate::error::{CalibError, Result};
+use crate::error::Result;
 
 /// The cross-term least squares of every port, sharing the port-independent design.
 pub(crate) struct CrossTermSystem {
     n: usize,
     /// `|A_pk|`, `[N x N]`.
     magnitudes: Vec<f64>,
-    /// `Psi^T Psi` of the unscaled design `Psi_j = (2 Re(conj f_l f_m), 2 Im(conj f_l f_m))`.
+    /// The unscaled design `Psi_j = (2 Re(conj f_l f_m), 2 Im(conj f_l f_m))` of the queries.
+    psi: Mat<f64>,
+    /// Cross terms `c_j` of the queries, one column a port.
+    cross: Mat<f64>,
+    /// `Psi^T Psi`.
     gram: Mat<f64>,
     /// `Psi^T c^p`, one column a port.
     rhs: Mat<f64>,
@@ -61,6 +65,8 @@ impl CrossTermSystem {
             magnitudes,
             gram,
             rhs: psi.transpose() * &cross,
+            psi,
+            cross,
         })
     }
 
@@ -96,24 +102,25 @@ impl CrossTermSystem {
             .collect()
     }
 
-    /// The paper's solver: unconstrained least squares of every port.
-    pub(crate) fn solve_rows(&self, origin: &str) -> Result<Vec<Vec<C64>>> {
-        (0..self.n)
+    /// The paper's solver: least squares of every port. With `D = Psi diag(s)`, the solution is
+    /// `d = e / s` for `e` the least-squares solution of `Psi e = c`, so one QR factorisation of
+    /// `Psi` serves all ports (a pair with `s = 0` has a dark element; its phase is irrelevant).
+    pub(crate) fn solve_rows(&self) -> Vec<Vec<C64>> {
+        let e = self.psi.qr().solve_lstsq(&self.cross);
+        let n = self.n;
+        (0..n)
             .into_par_iter()
             .map(|p| {
-                let (mut normal, rhs) = self.normal_equations(p);
-                // A ridge at round-off level keeps ports with a dark basis element solvable.
-                let ridge = 1e-13 * (0..normal.nrows()).map(|a| normal[(a, a)]).sum::<f64>() / normal.nrows() as f64;
-                for a in 0..normal.nrows() {
-                    normal[(a, a)] += ridge;
-                }
-                let llt = normal.llt(Side::Lower).map_err(|_| CalibError::RankDeficient {
-                    origin: origin.into(),
-                    what: format!("the cross-term system of port {p}"),
-                    ratio: 0.0,
-                })?;
-                let d = llt.solve(&rhs);
-                Ok(self.row(p, &(0..d.nrows()).map(|i| d[i]).collect::<Vec<_>>()))
+                let cos_sin: Vec<f64> = pairs(n)
+                    .into_iter()
+                    .enumerate()
+                    .flat_map(|(i, (l, m))| {
+                        let s = self.magnitudes[p * n + l] * self.magnitudes[p * n + m];
+                        let scaled = |v: f64| if s > 0.0 { v / s } else { 0.0 };
+                        [scaled(e[(2 * i, p)]), scaled(e[(2 * i + 1, p)])]
+                    })
+                    .collect();
+                self.row(p, &cos_sin)
             })
             .collect()
     }

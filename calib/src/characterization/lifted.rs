@@ -8,9 +8,9 @@
 //! eigenvalues) is the Euclidean projection of `x`. The design matrix depends on the fields only,
 //! so its Gram matrix and Cholesky factor are shared by all ports. The PSD-constrained least
 //! squares is solved by accelerated projected gradient (FISTA), started from the projection of the
-//! unconstrained solution.
+//! unconstrained solution (by QR, exact on noise-free data).
 
-use faer::linalg::solvers::Solve;
+use faer::linalg::solvers::SolveLstsq;
 use faer::{Col, Mat, Side};
 use lantern_model::C64;
 use rayon::prelude::*;
@@ -30,13 +30,15 @@ pub(crate) struct LiftedSystem {
     n: usize,
     gram: Mat<f64>,
     largest_eigenvalue: f64,
-    llt: faer::linalg::solvers::Llt<f64>,
     /// `Phi^T Y` `[N^2 x N]`, one column a port.
     rhs: Mat<f64>,
+    /// Unconstrained least-squares solutions `[N^2 x N]` (by QR of `Phi`, one column a port).
+    unconstrained: Mat<f64>,
 }
 
 impl LiftedSystem {
-    /// Builds the design `Phi` `[Q x N^2]`, checks its rank, and factors `Phi^T Phi`.
+    /// Builds the design `Phi` `[Q x N^2]`, checks its rank, and solves the unconstrained least
+    /// squares of every port by one QR factorisation of `Phi`.
     pub(crate) fn new(origin: &str, probes: &ProbeSet) -> Result<Self> {
         let n = probes.n();
         let pairs = pairs(n);
@@ -54,30 +56,23 @@ impl LiftedSystem {
         let gram = phi.transpose() * &phi;
         let rhs = phi.transpose() * &y;
         let largest = require_full_rank(origin, &gram, "the lifted probe design (fields outer products)")?;
-        let llt = gram.llt(Side::Lower).map_err(|_| CalibError::RankDeficient {
-            origin: origin.into(),
-            what: "the lifted probe design (its Cholesky factor)".into(),
-            ratio: 0.0,
-        })?;
         Ok(Self {
             n,
             gram,
             largest_eigenvalue: largest,
-            llt,
             rhs,
+            unconstrained: phi.qr().solve_lstsq(&y),
         })
-    }
-
-    /// Unconstrained least-squares `x` of port `p`.
-    fn unconstrained(&self, p: usize) -> Col<f64> {
-        self.llt.solve(self.rhs.col(p))
     }
 
     /// PSD-constrained least-squares `X` of port `p` by at most `iterations` FISTA steps.
     fn constrained(&self, p: usize, iterations: usize) -> Mat<C64> {
         let b = self.rhs.col(p);
         let step = 1.0 / self.largest_eigenvalue;
-        let mut x = to_vector(&project_psd(&to_hermitian(&self.unconstrained(p), self.n)));
+        let mut x = to_vector(&project_psd(&to_hermitian(
+            &self.unconstrained.col(p).to_owned(),
+            self.n,
+        )));
         let mut previous = x.clone();
         let mut t = 1.0f64;
         for _ in 0..iterations {

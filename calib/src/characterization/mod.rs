@@ -94,7 +94,7 @@ pub struct Characterization {
 pub fn characterize(origin: &str, probes: &ProbeSet, options: SolveOptions) -> Result<Characterization> {
     let n = probes.n();
     let start = match options.method {
-        Method::Paper => cross_terms::CrossTermSystem::new(origin, probes)?.solve_rows(origin)?,
+        Method::Paper => cross_terms::CrossTermSystem::new(origin, probes)?.solve_rows(),
         Method::Cone => cone::solve_rows(&cross_terms::CrossTermSystem::new(origin, probes)?)?,
         Method::Lifted => lifted::LiftedSystem::new(origin, probes)?.solve_rows(options.refine),
     };
