@@ -68,6 +68,11 @@ enum Command {
         #[command(subcommand)]
         command: commands::calib::CalibCommand,
     },
+    /// Port photometry on camera frames of the lantern's output face.
+    Ports {
+        #[command(subcommand)]
+        command: commands::ports::PortsCommand,
+    },
     /// A lantern's input basis by beam propagation (each port's LP01 back to the entrance).
     Bpm(commands::bpm::BpmArgs),
     /// Time the hot paths on one core, each against a baseline measured in the same run.
@@ -106,6 +111,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
         }
         Command::Bpm(args) => commands::bpm::run(&args),
         Command::Calib { command } => commands::calib::run(command),
+        Command::Ports { command } => commands::ports::run(command),
         Command::Recon(args) => commands::recon::run(&args),
         Command::Analyze { command } => commands::analyze::run(&command),
         Command::Bench(args) => commands::bench::run(&args),

@@ -192,6 +192,9 @@ pub fn find_ports(origin: &str, frames: &Frames, n: usize, apertures: Apertures)
 
 /// Port intensities `[Q x N]`: each frame's background-subtracted aperture flux per port.
 pub fn extract(origin: &str, frames: &Frames, ports: &[PortPosition], apertures: Apertures) -> Result<Vec<f64>> {
+    if ports.is_empty() {
+        return Err(photometry_error(origin, "no port positions".into()));
+    }
     if let Some((i, p)) = ports.iter().enumerate().find(|(_, p)| {
         !(p.x.is_finite() && p.y.is_finite() && p.x >= 0.0 && p.y >= 0.0)
             || p.x > (frames.width - 1) as f64

@@ -5,4 +5,5 @@ pub mod bench;
 pub mod bpm;
 pub mod calib;
 pub mod model;
+pub mod ports;
 pub mod recon;
