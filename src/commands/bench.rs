@@ -10,7 +10,8 @@ use lantern_model::Injection;
 use crate::cli_error::CliError;
 use crate::commands::analyze::paper_draw;
 use crate::commands::model::build_ideal;
-use lantern_calib::{LinearReconstructor, Regularisation};
+use lantern_calib::characterization::synthetic::SyntheticProblem;
+use lantern_calib::{LinearReconstructor, Method, ProbeSet, Regularisation, SolveOptions, characterize};
 use lantern_model::Reconstructor;
 use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
@@ -72,7 +73,17 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         .build()
         .map_err(|e| CliError::Usage(e.to_string()))?;
     let c: Vec<f64> = (0..m).map(|i| 0.3 * ((i as f64 + 1.0) * 1.7).sin()).collect();
+    // Characterization of a random 19-port problem, Q = N^2 probes, 0.1 % read noise.
+    let problem = SyntheticProblem::draw(19, 19 * 19, 1e-3, 1);
+    let probes = ProbeSet::new("bench", 19, problem.fields, problem.intensities)?;
     let rows = pool.install(|| {
+        let solve = |method, refine| {
+            median_us(args.samples.min(9), || {
+                black_box(characterize("bench", &probes, SolveOptions { method, refine }).ok());
+            })
+        };
+        let characterization = solve(Method::Lifted, true);
+        let paper_solver = solve(Method::Paper, false);
         let mut ws = model.workspace();
         let mut y = vec![0.0; n];
         let mut j = vec![0.0; n * m];
@@ -138,6 +149,12 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
             black_box(gs.reconstruct_checked(black_box(next())));
         });
         vec![
+            Row {
+                path: "characterization solve, N = 19, Q = N^2 (lifted + refinement)",
+                ours: characterization,
+                baseline_name: "the paper's solver alone",
+                baseline: paper_solver,
+            },
             Row {
                 path: "Gerchberg-Saxton reconstruction (100 iterations)",
                 ours: gs_us,

@@ -16,7 +16,7 @@ use lantern_model::{C64, LanternModel};
 use serde_json::json;
 
 use crate::cli_error::CliError;
-use crate::plot::{LineAxes, Series, line_panels};
+use crate::plot::{LineAxes, Series, line_plot};
 
 /// Names of the files of a plan folder.
 const PLAN_JSON: &str = "plan.json";
@@ -286,7 +286,7 @@ fn solver_label(row: &StudyRow) -> String {
     )
 }
 
-/// Runs the study, writes `study.csv` and `study.png` into `out`.
+/// Runs the study, writes `study.csv`, `study_noise.png` and `study_probes.png` into `out`.
 pub fn study(out: &Path, ports: usize, trials: usize, seed: u64) -> Result<Vec<StudyRow>, CliError> {
     if ports < 2 {
         return Err(CliError::Usage("--ports must be at least 2".into()));
@@ -327,31 +327,25 @@ pub fn study(out: &Path, ports: usize, trials: usize, seed: u64) -> Result<Vec<S
     };
     let noise = sweep(&|r| (r.case.probes == q).then_some(r.case.read_noise * 100.0));
     let probes = sweep(&|r| (r.case.read_noise == 1e-2).then_some(r.case.probes as f64 / q as f64));
-    let panels = [
-        (
-            LineAxes {
-                title: &format!("Q = N^2 = {q}"),
-                x_label: "read noise (% of the mean intensity)",
-                y_label: "relative error of A",
-                log_y: true,
-            },
-            noise,
-        ),
-        (
-            LineAxes {
-                title: "1 % read noise",
-                x_label: "probes / N^2",
-                y_label: "relative error of A",
-                log_y: true,
-            },
-            probes,
-        ),
-    ];
-    line_panels(
-        &out.join("study.png"),
-        &format!("Characterization of {ports}-port lanterns, median of {trials}"),
-        &panels,
-        2,
+    line_plot(
+        &out.join("study_noise.png"),
+        &LineAxes {
+            title: &format!("{ports}-port characterization, Q = N^2 = {q}, median of {trials}"),
+            x_label: "read noise (% of the mean intensity)",
+            y_label: "relative error of A",
+            log_y: true,
+        },
+        &noise,
+    )?;
+    line_plot(
+        &out.join("study_probes.png"),
+        &LineAxes {
+            title: &format!("{ports}-port characterization, 1 % read noise, median of {trials}"),
+            x_label: "probes / N^2",
+            y_label: "relative error of A",
+            log_y: true,
+        },
+        &probes,
     )?;
     Ok(rows)
 }

@@ -60,8 +60,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
          | quantity | value |\n|---|---|\n| error of A (row phases aligned) | {error:.2e} |\n\
          | predicted relative uncertainty | {:.2e} |\n| relative RMS intensity error on {} new screens | {relative_intensity_error:.2e} |\n\n\
          Solver study (random {n}-port problems, one trial; `lantern calib study` for more):\n\n{}\n\
-         ![characterization study](characterization/study.png)\n\n\
-         Files: `characterization/A.npy`, `A_sigma.npy`, `A.json`, `fitted_lantern.npz`, `study.csv`.\n",
+         ![error against read noise](characterization/study_noise.png)\n\n![error against probes](characterization/study_probes.png)\n\n\
+         Files: `characterization/A.npy`, `A_sigma.npy`, `A.json`, `fitted_lantern.npz`, `study.csv`, `study_noise.png`, `study_probes.png`.\n",
         basis.condition_number,
         plan.len(),
         fit.sigma.iter().map(|s| s * s).sum::<f64>().sqrt()
