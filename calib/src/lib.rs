@@ -1,6 +1,7 @@
 //! `lantern-calib`: everything fitted from measurements: the linear reconstructor (push-pull
-//! interaction matrix and its regularised inverse), the SVD fitting basis, probe plans and the
-//! characterization of a lantern's propagation matrix from intensity-only probes.
+//! interaction matrix and its regularised inverse), the SVD fitting basis, probe plans, the
+//! characterization of a lantern's propagation matrix from intensity-only probes, and port
+//! photometry on camera frames (FITS or `.npy`).
 
 pub mod characterization;
 pub mod error;
