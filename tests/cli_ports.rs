@@ -87,6 +87,52 @@ fn fits_and_npy_frames_give_the_spot_fluxes() {
 }
 
 #[test]
+fn given_positions_are_measured_in_their_order() {
+    let dir = scratch("ports-given");
+    let npy = dir.join("frames.npy");
+    write_f64(&npy, &[2, H as u64, W as u64], &frames());
+    let positions = dir.join("p.json");
+    let reversed: Vec<serde_json::Value> = SPOTS
+        .iter()
+        .rev()
+        .map(|(x, y, _)| serde_json::json!({"x": x, "y": y}))
+        .collect();
+    std::fs::write(&positions, serde_json::to_string(&reversed).unwrap()).unwrap();
+    let out = dir.join("y.npy");
+    let run = lantern(&[
+        "ports",
+        "extract",
+        "--frames",
+        npy.to_str().unwrap(),
+        "--positions",
+        positions.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let y: Vec<f64> = NpyFile::new(std::fs::File::open(&out).unwrap())
+        .unwrap()
+        .into_vec()
+        .unwrap();
+    for (k, (_, _, f)) in SPOTS.iter().rev().enumerate() {
+        assert!((y[k] - f).abs() < 0.02 * f, "{} vs {f}", y[k]);
+    }
+    std::fs::write(&positions, "[{\"x\": 100.0, \"y\": 3.0}]").unwrap();
+    let outside = lantern(&[
+        "ports",
+        "extract",
+        "--frames",
+        npy.to_str().unwrap(),
+        "--positions",
+        positions.to_str().unwrap(),
+        "--out",
+        dir.join("z.npy").to_str().unwrap(),
+    ]);
+    assert_refused(&outside, &["frames.npy", "port 0", "outside"]);
+    assert!(!dir.join("z.npy").exists());
+}
+
+#[test]
 fn malformed_frames_are_refused() {
     let dir = scratch("ports-refuse");
     let out = dir.join("y.npy");
