@@ -58,6 +58,12 @@ enum Command {
         /// Training epochs of the neural network (48,000 frames each).
         #[arg(long, default_value_t = lantern_calib::TrainingSettings::default().epochs)]
         nn_epochs: usize,
+        /// Training frames of the neural network (the paper's 48,000; a quarter as many test frames).
+        #[arg(long, default_value_t = 48_000)]
+        nn_samples: usize,
+        /// Ports of the random problems in the characterization study.
+        #[arg(long, default_value_t = 19)]
+        calib_study_ports: usize,
     },
     /// Modal coefficients from port intensities (linear, neural network, Gerchberg-Saxton or
     /// gradient phase retrieval).
@@ -71,6 +77,16 @@ enum Command {
     Nn {
         #[command(subcommand)]
         command: commands::nn::NnCommand,
+    },
+    /// Characterization: fit a lantern's propagation matrix from intensity-only probes.
+    Calib {
+        #[command(subcommand)]
+        command: commands::calib::CalibCommand,
+    },
+    /// Port photometry on camera frames of the lantern's output face.
+    Ports {
+        #[command(subcommand)]
+        command: commands::ports::PortsCommand,
     },
     /// A lantern's input basis by beam propagation (each port's LP01 back to the entrance).
     Bpm(commands::bpm::BpmArgs),
@@ -90,6 +106,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
             no_cache,
             recon_samples,
             nn_epochs,
+            nn_samples,
+            calib_study_ports,
         } => {
             let bpm = lantern_model::bpm::BpmSettings {
                 dx_um: bpm_dx_um,
@@ -108,9 +126,13 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 cache_dir,
                 recon_samples,
                 nn_epochs,
+                nn_samples,
+                calib_study_ports,
             })
         }
         Command::Bpm(args) => commands::bpm::run(&args),
+        Command::Calib { command } => commands::calib::run(command),
+        Command::Ports { command } => commands::ports::run(command),
         Command::Recon(args) => commands::recon::run(&args),
         Command::Analyze { command } => commands::analyze::run(&command),
         Command::Nn { command } => commands::nn::run(&command),

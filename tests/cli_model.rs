@@ -258,6 +258,12 @@ fn paper_job_writes_its_report_and_figures() {
         "--no-cache",
         "--recon-samples",
         "300",
+        "--nn-samples",
+        "2000",
+        "--nn-epochs",
+        "2",
+        "--calib-study-ports",
+        "5",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in [
@@ -277,6 +283,8 @@ fn paper_job_writes_its_report_and_figures() {
     assert!(report.contains("## Lantern model") && report.contains("![flat PSF](psf_flat.png)"));
     assert!(report.contains("## BPM lantern") && report.contains("![entrance fields](bpm_basis_intensities.png)"));
     assert!(report.contains("## Reconstruction") && report.contains("| ideal | gradient |"));
+    assert!(report.contains("| ideal | nn |") && report.contains("![BPM network training](nn_BPM.loss.png)"));
+    assert!(std::fs::metadata(dir.join("nn_ideal.npz")).unwrap().len() > 1000);
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let lantern_stage = &summary["Lantern model"];

@@ -1,13 +1,23 @@
 //! `lantern-calib`: everything fitted from measurements: the linear reconstructor (push-pull
-//! interaction matrix and its regularised inverse) and the neural-network reconstructor with its
-//! training on the paper's draw. Characterization, the SVD fitting basis and port photometry
-//! arrive with their issues.
+//! interaction matrix and its regularised inverse), the neural-network reconstructor with its
+//! training on the paper's draw, the SVD fitting basis, probe plans, the characterization of a
+//! lantern's propagation matrix from intensity-only probes, and port photometry on camera frames
+//! (FITS or `.npy`).
 
+pub mod characterization;
+pub mod error;
+pub mod fits;
+pub mod fitting_basis;
 pub mod linear;
 pub mod network_training;
 pub mod neural_network;
 pub mod paper_draw;
+pub mod photometry;
+pub mod probe_plan;
+pub mod simulation;
 
+pub use characterization::{Characterization, Method, ProbeSet, SolveOptions, characterize};
+pub use error::{CalibError, Result};
 pub use lantern_model;
 pub use linear::{LinearReconstructor, Regularisation};
 pub use network_training::{EpochRecord, FrameSet, TrainingSettings, train_network};

@@ -8,6 +8,7 @@
 
 use burn::module::{Module, Param};
 use burn::nn::Linear;
+use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use lantern_model::{LanternModel, ModelError, Reconstructor, Result};
@@ -77,6 +78,8 @@ pub struct TrainingSettings {
     pub learning_rate: f64,
     /// Learning rate at the last epoch.
     pub final_learning_rate: f64,
+    /// L2 penalty on the weights added to Adam's gradient (0: plain Adam, the paper's).
+    pub weight_decay: f64,
     /// Seed of the initial weights and of the shuffling.
     pub seed: u64,
 }
@@ -89,6 +92,7 @@ impl Default for TrainingSettings {
             batch_size: 128,
             learning_rate: 1e-3,
             final_learning_rate: 1e-5,
+            weight_decay: 0.0,
             seed: 1,
         }
     }
@@ -219,6 +223,9 @@ fn check_settings(settings: &TrainingSettings, train: &FrameSet, test: &FrameSet
             return parameter(name, lr, "> 0");
         }
     }
+    if !(settings.weight_decay.is_finite() && settings.weight_decay >= 0.0) {
+        return parameter("weight decay", settings.weight_decay, ">= 0");
+    }
     if train.is_empty() || test.is_empty() {
         return Err(ModelError::Physics(
             "training needs frames to train on and frames to test on".into(),
@@ -250,7 +257,8 @@ pub fn train_network(
         .chain([m])
         .collect();
     let mut net = Mlp::new(&widths, &mut rng, &device);
-    let mut adam = AdamConfig::new().init();
+    let decay_config = (settings.weight_decay > 0.0).then(|| WeightDecayConfig::new(settings.weight_decay as f32));
+    let mut adam = AdamConfig::new().with_weight_decay(decay_config).init();
 
     let (input_mean, input_scale) = port_statistics(train);
     let standardised = standardise(&train.intensities, &input_mean, &input_scale);

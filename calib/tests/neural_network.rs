@@ -151,6 +151,7 @@ fn training_beats_linear_on_held_out_frames_and_is_seeded() {
         batch_size: 64,
         learning_rate: 2e-3,
         final_learning_rate: 1e-4,
+        weight_decay: 0.0,
         seed: 5,
     };
     let mut epochs = 0;

@@ -3,6 +3,8 @@
 pub mod analyze;
 pub mod bench;
 pub mod bpm;
+pub mod calib;
 pub mod model;
 pub mod nn;
+pub mod ports;
 pub mod recon;

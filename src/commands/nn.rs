@@ -48,6 +48,9 @@ pub struct TrainArgs {
     pub lr: f64,
     #[arg(long, default_value_t = TrainingSettings::default().final_learning_rate)]
     pub final_lr: f64,
+    /// L2 penalty on the weights (0: plain Adam, the paper's).
+    #[arg(long, default_value_t = TrainingSettings::default().weight_decay)]
+    pub weight_decay: f64,
     /// Seed of the frames, the initial weights and the shuffling.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -75,6 +78,7 @@ pub fn train(model: &LanternModel, args: &TrainArgs) -> Result<Trained, CliError
         batch_size: args.batch_size,
         learning_rate: args.lr,
         final_learning_rate: args.final_lr,
+        weight_decay: args.weight_decay,
         seed: args.seed,
     };
     let bar = ProgressBar::new(args.epochs as u64);

@@ -2,6 +2,7 @@
 //! its files into DIR and returns a report section; the report and a JSON summary close the run.
 
 mod bpm_stage;
+mod characterization_stage;
 mod lantern_stage;
 mod reconstruction_stage;
 
@@ -24,6 +25,10 @@ pub struct Context {
     pub recon_samples: usize,
     /// Training epochs of the neural network.
     pub nn_epochs: usize,
+    /// Training frames of the neural network (a quarter as many test frames).
+    pub nn_samples: usize,
+    /// Ports of the random problems in the characterization study.
+    pub calib_study_ports: usize,
 }
 
 impl Context {
@@ -56,6 +61,7 @@ const STAGES: &[(&str, Stage)] = &[
     ("lantern model", lantern_stage::run),
     ("BPM lantern", bpm_stage::run),
     ("reconstruction", reconstruction_stage::run),
+    ("characterization", characterization_stage::run),
 ];
 
 pub fn run(ctx: Context) -> Result<(), CliError> {

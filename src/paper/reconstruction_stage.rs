@@ -16,7 +16,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let mut summary = serde_json::Map::new();
     let mut figures = String::new();
     let mut rows_nn = String::from(
-        "| lantern | residual RMS, 12,000 test frames (rad) | per coefficient (rad) | epochs |\n|---|---|---|---|\n",
+        "| lantern | training frames | residual RMS on the test frames (rad) | per coefficient (rad) | epochs |\n|---|---|---|---|---|\n",
     );
     for (label, file, png) in [
         ("ideal", "lantern_model.npz", "mixed_ideal.png"),
@@ -26,20 +26,22 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         let training = TrainArgs {
             model: ctx.file(file),
             out: ctx.file(&format!("nn_{label}.npz")),
-            samples: 48_000,
-            test_samples: 12_000,
+            samples: ctx.nn_samples,
+            test_samples: ctx.nn_samples.div_ceil(4),
             max_rms_rad: 1.0,
             hidden: TrainingSettings::default().hidden,
             epochs: ctx.nn_epochs,
             batch_size: TrainingSettings::default().batch_size,
             lr: TrainingSettings::default().learning_rate,
             final_lr: TrainingSettings::default().final_learning_rate,
+            weight_decay: TrainingSettings::default().weight_decay,
             seed: ctx.seed,
         };
         let trained = train(&model, &training)?;
         let m = model.n_modes() as f64;
         rows_nn += &format!(
-            "| {label} | {:.3e} | {:.3e} | {} |\n",
+            "| {label} | {} | {:.3e} | {:.3e} | {} |\n",
+            ctx.nn_samples,
             trained.test_rms_rad,
             trained.test_rms_rad / m.sqrt(),
             trained.history.len()
@@ -87,7 +89,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let markdown = format!(
         "{} random mixtures of the 9 modes, noise free. `linear`: push-pull interaction matrix \
          (0.01 rad), SVD pseudo-inverse; `nn`: the paper's network (N -> 2000 -> 100 -> 9, ReLU, Adam) \
-         trained on 48,000 frames of the same draw and tested on 12,000 others; `gs`: Gerchberg-Saxton on the collapsed model (100 iterations, from flat); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
+         trained on frames of the same draw and tested on a quarter as many others (the paper: 48,000 and 12,000); `gs`: Gerchberg-Saxton on the collapsed model (100 iterations, from flat); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
          network's estimate and {} seeded extra starts (tried while the misfit is not yet zero), the best misfit kept.\n\n{rows}\nThe network on its own test set (the paper measured an RMSE of \
          9.19e-2 rad):\n\n{rows_nn}\n{figures}\
          Tables: `mixed_ideal.csv`, `mixed_bpm.csv` (residual RMS per bin of input RMS); linearity sweeps \
