@@ -9,6 +9,17 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Uniform};
 
+/// A seed for the named `stream` of draws made from the user's `seed` (FNV-1a of both), so that,
+/// say, a network's training frames never repeat the frames a study draws from the same seed.
+pub fn stream_seed(seed: u64, stream: &str) -> u64 {
+    seed.to_le_bytes()
+        .iter()
+        .chain(stream.as_bytes())
+        .fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
+            (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+        })
+}
+
 /// `samples` coefficient vectors `[S x modes]` of the paper's draw, from `seed`.
 pub fn paper_draw(samples: usize, modes: usize, max_rms_rad: f64, seed: u64) -> Result<Vec<f64>> {
     if !(max_rms_rad.is_finite() && max_rms_rad > 0.0) {
@@ -53,5 +64,13 @@ mod tests {
         assert!((mean - 0.5).abs() < 0.01, "mean RMS {mean}");
         assert!((second - 1.0 / 3.0).abs() < 0.01, "second moment {second}");
         assert!(rms.iter().all(|&r| r <= 1.0 + 1e-12));
+    }
+
+    #[test]
+    fn streams_differ_from_each_other_and_from_the_seed() {
+        let seeds = [stream_seed(1, "a"), stream_seed(1, "b"), stream_seed(2, "a")];
+        assert!(seeds[0] != seeds[1] && seeds[0] != seeds[2] && seeds[1] != seeds[2]);
+        assert!(seeds.iter().all(|&s| s > 2));
+        assert_eq!(stream_seed(1, "a"), seeds[0]);
     }
 }

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use lantern_calib::{EpochRecord, FrameSet, NeuralReconstructor, TrainingSettings, train_network};
+use lantern_calib::{EpochRecord, FrameSet, NeuralReconstructor, TrainingSettings, stream_seed, train_network};
 use lantern_model::model_file::load_model;
 use lantern_model::{LanternModel, Reconstructor};
 
@@ -69,9 +69,12 @@ pub fn train(model: &LanternModel, args: &TrainArgs) -> Result<Trained, CliError
     if args.samples == 0 || args.test_samples == 0 {
         return Err(CliError::Usage("--samples and --test-samples must be >= 1".into()));
     }
-    let train_frames = FrameSet::simulate(model, args.samples, args.max_rms_rad, args.seed)?;
-    // A different seed for the test frames: held out, never trained on.
-    let test_frames = FrameSet::simulate(model, args.test_samples, args.max_rms_rad, args.seed ^ 0x7e57_7e57)?;
+    // Training and test frames from their own streams of the seed: disjoint from each other and
+    // from the frames `lantern analyze` draws with the same seed.
+    let train_seed = stream_seed(args.seed, "nn training frames");
+    let train_frames = FrameSet::simulate(model, args.samples, args.max_rms_rad, train_seed)?;
+    let test_seed = stream_seed(args.seed, "nn test frames");
+    let test_frames = FrameSet::simulate(model, args.test_samples, args.max_rms_rad, test_seed)?;
     let settings = TrainingSettings {
         hidden: args.hidden.clone(),
         epochs: args.epochs,
