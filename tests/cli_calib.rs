@@ -6,21 +6,9 @@ mod common;
 
 use std::path::Path;
 
-use common::{assert_refused, lantern, scratch, write_f64};
-use npyz::{NpyFile, WriterBuilder};
+use common::{assert_refused, lantern, scratch, write_f64, write_npy};
+use npyz::NpyFile;
 use num_complex::Complex64 as C64;
-
-fn write_c128(path: &Path, shape: &[u64], data: &[C64]) {
-    let file = std::fs::File::create(path).unwrap();
-    let mut w = npyz::WriteOptions::new()
-        .default_dtype()
-        .shape(shape)
-        .writer(file)
-        .begin_nd()
-        .unwrap();
-    w.extend(data.iter().copied()).unwrap();
-    w.finish().unwrap();
-}
 
 fn read<T: npyz::Deserialize>(path: &Path) -> Vec<T> {
     NpyFile::new(std::fs::File::open(path).unwrap())
@@ -91,7 +79,7 @@ fn solve_recovers_a_known_matrix_with_every_method() {
     let n = 5;
     let (a, f, y) = problem(n, n * n + 3);
     let (fp, yp) = (dir.join("f.npy"), dir.join("y.npy"));
-    write_c128(&fp, &[(n * n + 3) as u64, n as u64], &f);
+    write_npy(&fp, &[(n * n + 3) as u64, n as u64], &f);
     write_f64(&yp, &[(n * n + 3) as u64, n as u64], &y);
     for method in ["paper", "cone", "lifted"] {
         let out = solve(&dir, &fp, &yp, method);
@@ -114,7 +102,7 @@ fn malformed_probe_files_are_refused() {
     let q = n * n;
     let (_, f, y) = problem(n, q);
     let (fp, yp) = (dir.join("f.npy"), dir.join("y.npy"));
-    write_c128(&fp, &[q as u64, n as u64], &f);
+    write_npy(&fp, &[q as u64, n as u64], &f);
     write_f64(&yp, &[q as u64, n as u64], &y);
     let out_file = dir.join("A.npy");
     let cases: Vec<Case> = vec![
@@ -151,16 +139,16 @@ fn malformed_probe_files_are_refused() {
     }
     // Fewer probes than unknowns.
     let (_, f, y) = problem(n, q - 1);
-    write_c128(&dir.join("f15.npy"), &[q as u64 - 1, n as u64], &f);
+    write_npy(&dir.join("f15.npy"), &[q as u64 - 1, n as u64], &f);
     write_f64(&dir.join("y15.npy"), &[q as u64 - 1, n as u64], &y);
     let out = solve(&dir, &dir.join("f15.npy"), &dir.join("y15.npy"), "lifted");
     assert_refused(&out, &["y15.npy", "15 probes", "16"]);
     // Probes that are all the same field: rank deficient.
-    write_c128(&fp, &[q as u64, n as u64], &vec![C64::new(1.0, 0.5); q * n]);
+    write_npy(&fp, &[q as u64, n as u64], &vec![C64::new(1.0, 0.5); q * n]);
     assert_refused(&solve(&dir, &fp, &yp, "lifted"), &["rank deficient"]);
     // The paper's solver without basis probes.
     let (_, f, y) = problem(n, q + n);
-    write_c128(&fp, &[q as u64, n as u64], &f[n * n..]);
+    write_npy(&fp, &[q as u64, n as u64], &f[n * n..]);
     write_f64(&yp, &[q as u64, n as u64], &y[n * n..]);
     assert_refused(&solve(&dir, &fp, &yp, "paper"), &["basis probe", "lifted"]);
     let out = lantern(&[

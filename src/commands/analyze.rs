@@ -27,6 +27,20 @@ pub enum AnalyzeCommand {
     Linearity(LinearityArgs),
 }
 
+/// The reconstructors' options every study shares.
+#[derive(Args)]
+pub struct MethodArgs {
+    /// Extra starts of the gradient solver.
+    #[arg(long, default_value_t = GradientSettings::default().extra_starts)]
+    pub starts: usize,
+    /// Seed of the draws and of the gradient solver's extra starts.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Network weights (.npz of `lantern nn train`): the network is studied too.
+    #[arg(long)]
+    pub net: Option<PathBuf>,
+}
+
 #[derive(Args)]
 pub struct LinearityArgs {
     #[arg(long)]
@@ -39,14 +53,8 @@ pub struct LinearityArgs {
     /// Largest amplitude (rad).
     #[arg(long, default_value_t = 1.0)]
     pub max_rad: f64,
-    /// Extra starts of the gradient solver.
-    #[arg(long, default_value_t = GradientSettings::default().extra_starts)]
-    pub starts: usize,
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Network weights (.npz of `lantern nn train`): the network is studied too.
-    #[arg(long)]
-    pub net: Option<PathBuf>,
+    #[command(flatten)]
+    pub methods: MethodArgs,
 }
 
 #[derive(Args)]
@@ -64,14 +72,8 @@ pub struct MixedArgs {
     /// Bins of input RMS in the table and plot.
     #[arg(long, default_value_t = 10)]
     pub bins: usize,
-    /// Extra starts of the gradient solver.
-    #[arg(long, default_value_t = GradientSettings::default().extra_starts)]
-    pub starts: usize,
-    #[arg(long, default_value_t = 1)]
-    pub seed: u64,
-    /// Network weights (.npz of `lantern nn train`): the network is studied too.
-    #[arg(long)]
-    pub net: Option<PathBuf>,
+    #[command(flatten)]
+    pub methods: MethodArgs,
 }
 
 /// Result of a mixed-mode study.
@@ -247,8 +249,8 @@ pub fn linearity(
     let header: Vec<String> = (0..m).map(|k| format!("recovered_{k}")).collect();
     let mut csv = format!("method,mode,injected_rad,{}\n", header.join(","));
     let methods = Methods {
-        starts: args.starts,
-        seed: args.seed,
+        starts: args.methods.starts,
+        seed: args.methods.seed,
         network,
     };
     with_reconstructors(model, methods, |reconstructors| {
@@ -303,7 +305,12 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         AnalyzeCommand::Mixed(args) => args,
         AnalyzeCommand::Linearity(args) => {
             let model = load_model(&args.model)?;
-            let network = args.net.as_deref().map(|path| load_network(path, &model)).transpose()?;
+            let network = args
+                .methods
+                .net
+                .as_deref()
+                .map(|path| load_network(path, &model))
+                .transpose()?;
             return linearity(
                 &model,
                 &mode_names(&args.model, model.n_modes()),
@@ -313,10 +320,15 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         }
     };
     let model = load_model(&args.model)?;
-    let network = args.net.as_deref().map(|path| load_network(path, &model)).transpose()?;
+    let network = args
+        .methods
+        .net
+        .as_deref()
+        .map(|path| load_network(path, &model))
+        .transpose()?;
     let methods = Methods {
-        starts: args.starts,
-        seed: args.seed,
+        starts: args.methods.starts,
+        seed: args.methods.seed,
         network: network.as_ref(),
     };
     let study = mixed_study(&model, args.samples, args.max_rms_rad, args.bins, methods)?;

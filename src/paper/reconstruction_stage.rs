@@ -8,7 +8,7 @@ use serde_json::json;
 
 use super::{Context, Section};
 use crate::cli_error::CliError;
-use crate::commands::analyze::{LinearityArgs, Methods, linearity, mixed_study, mode_names, plot_mixed};
+use crate::commands::analyze::{LinearityArgs, MethodArgs, Methods, linearity, mixed_study, mode_names, plot_mixed};
 use crate::commands::nn::{TrainArgs, train};
 
 pub fn run(ctx: &Context) -> Result<Section, CliError> {
@@ -67,9 +67,11 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             out: ctx.file(&format!("linearity_{label}")),
             steps: 21,
             max_rad: 1.0,
-            starts: GradientSettings::default().extra_starts,
-            seed: ctx.seed,
-            net: None,
+            methods: MethodArgs {
+                starts: GradientSettings::default().extra_starts,
+                seed: ctx.seed,
+                net: None,
+            },
         };
         linearity(
             &model,

@@ -39,6 +39,11 @@ pub fn assert_refused(out: &Output, needles: &[&str]) {
 
 /// Writes a float64 `.npy`.
 pub fn write_f64(path: &std::path::Path, shape: &[u64], data: &[f64]) {
+    write_npy(path, shape, data)
+}
+
+/// Writes a `.npy` of any element type npyz serialises (float64, complex128, ...).
+pub fn write_npy<T: npyz::AutoSerialize + Copy>(path: &std::path::Path, shape: &[u64], data: &[T]) {
     use npyz::WriterBuilder;
     let file = std::fs::File::create(path).unwrap();
     let mut w = npyz::WriteOptions::new()
