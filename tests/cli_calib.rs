@@ -7,14 +7,10 @@ mod common;
 use std::path::Path;
 
 use common::{assert_refused, lantern, scratch, write_f64, write_npy};
-use npyz::NpyFile;
 use num_complex::Complex64 as C64;
 
 fn read<T: npyz::Deserialize>(path: &Path) -> Vec<T> {
-    NpyFile::new(std::fs::File::open(path).unwrap())
-        .unwrap()
-        .into_vec()
-        .unwrap()
+    common::read_npy(path).1
 }
 
 fn s(p: &Path) -> &str {

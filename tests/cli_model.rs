@@ -3,17 +3,13 @@
 
 mod common;
 
-use std::path::Path;
-
 use common::{assert_refused, build_model, lantern, scratch, write_f64};
 
+use npyz::WriterBuilder;
 use npyz::npz::NpzArchive;
-use npyz::{NpyFile, WriterBuilder};
 
-fn read_f64(path: &Path) -> (Vec<u64>, Vec<f64>) {
-    let npy = NpyFile::new(std::fs::File::open(path).unwrap()).unwrap();
-    let shape = npy.shape().to_vec();
-    (shape, npy.into_vec().unwrap())
+fn read_f64(path: &std::path::Path) -> (Vec<u64>, Vec<f64>) {
+    common::read_npy(path)
 }
 
 #[test]

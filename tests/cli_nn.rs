@@ -7,12 +7,9 @@ mod common;
 use common::{assert_refused, build_model, lantern, scratch};
 use lantern_calib::NeuralReconstructor;
 use lantern_model::Reconstructor;
-use npyz::NpyFile;
 
 fn read_f64(path: &std::path::Path) -> (Vec<u64>, Vec<f64>) {
-    let npy = NpyFile::new(std::fs::File::open(path).unwrap()).unwrap();
-    let shape = npy.shape().to_vec();
-    (shape, npy.into_vec().unwrap())
+    common::read_npy(path)
 }
 
 #[test]

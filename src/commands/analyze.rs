@@ -14,7 +14,7 @@ use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 use lantern_model::model_file::load_model;
 
 use crate::cli_error::CliError;
-use crate::commands::nn::load_network;
+use crate::commands::nn::load_optional_network;
 use crate::model_card::ModelCard;
 use crate::plot::{LineAxes, Series, line_panels, line_plot};
 use lantern_model::zernike::noll_name;
@@ -305,12 +305,7 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         AnalyzeCommand::Mixed(args) => args,
         AnalyzeCommand::Linearity(args) => {
             let model = load_model(&args.model)?;
-            let network = args
-                .methods
-                .net
-                .as_deref()
-                .map(|path| load_network(path, &model))
-                .transpose()?;
+            let network = load_optional_network(args.methods.net.as_deref(), &model)?;
             return linearity(
                 &model,
                 &mode_names(&args.model, model.n_modes()),
@@ -320,12 +315,7 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         }
     };
     let model = load_model(&args.model)?;
-    let network = args
-        .methods
-        .net
-        .as_deref()
-        .map(|path| load_network(path, &model))
-        .transpose()?;
+    let network = load_optional_network(args.methods.net.as_deref(), &model)?;
     let methods = Methods {
         starts: args.methods.starts,
         seed: args.methods.seed,

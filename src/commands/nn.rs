@@ -134,6 +134,14 @@ fn write_loss_curve(weights: &Path, history: &[EpochRecord]) -> Result<(), CliEr
     )
 }
 
+/// [`load_network`] when a path is given (the optional `--net` of recon and analyze).
+pub fn load_optional_network(
+    path: Option<&Path>,
+    model: &LanternModel,
+) -> Result<Option<NeuralReconstructor>, CliError> {
+    path.map(|path| load_network(path, model)).transpose()
+}
+
 /// Loads a network and checks it reads the model's ports and returns its modes.
 pub fn load_network(path: &Path, model: &LanternModel) -> Result<NeuralReconstructor, CliError> {
     let network = NeuralReconstructor::load(path)?;

@@ -11,7 +11,7 @@ use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings, Wei
 use lantern_model::model_file::load_model;
 
 use crate::cli_error::CliError;
-use crate::commands::nn::load_network;
+use crate::commands::nn::load_optional_network;
 
 #[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum Method {
@@ -91,7 +91,7 @@ pub fn run(args: &ReconArgs) -> Result<(), CliError> {
         },
         ..GradientSettings::default()
     };
-    let network = args.net.as_deref().map(|path| load_network(path, &model)).transpose()?;
+    let network = load_optional_network(args.net.as_deref(), &model)?;
     let warm_start: &dyn Reconstructor = match &network {
         Some(network) => network,
         None => &linear,

@@ -37,6 +37,13 @@ pub fn assert_refused(out: &Output, needles: &[&str]) {
     }
 }
 
+/// Shape and values of a `.npy` of element type `T`.
+pub fn read_npy<T: npyz::Deserialize>(path: &std::path::Path) -> (Vec<u64>, Vec<T>) {
+    let npy = npyz::NpyFile::new(std::fs::File::open(path).unwrap()).unwrap();
+    let shape = npy.shape().to_vec();
+    (shape, npy.into_vec().unwrap())
+}
+
 /// Writes a float64 `.npy`.
 pub fn write_f64(path: &std::path::Path, shape: &[u64], data: &[f64]) {
     write_npy(path, shape, data)
