@@ -10,6 +10,8 @@ pub enum CliError {
     Model(#[from] ModelError),
     #[error(transparent)]
     Calib(#[from] lantern_calib::CalibError),
+    #[error(transparent)]
+    Loop(#[from] lantern_loop::LoopError),
     #[error("{path}: {source}")]
     Io {
         path: PathBuf,

@@ -64,6 +64,12 @@ enum Command {
         /// Ports of the random problems in the characterization study.
         #[arg(long, default_value_t = 19)]
         calib_study_ports: usize,
+        /// Frames of each closed-loop run (the paper's 1000 at 800 Hz).
+        #[arg(long, default_value_t = 1000)]
+        loop_frames: usize,
+        /// D/r0 values of the closed loop.
+        #[arg(long, value_delimiter = ',', default_value = "8,16,32,64")]
+        loop_dr0: Vec<f64>,
     },
     /// Modal coefficients from port intensities (linear, neural network, Gerchberg-Saxton or
     /// gradient phase retrieval).
@@ -88,6 +94,8 @@ enum Command {
         #[command(subcommand)]
         command: commands::ports::PortsCommand,
     },
+    /// The closed loop: a pyramid WFS and the lantern on one DM, every reconstructor, several D/r0.
+    Loop(commands::closed_loop::LoopArgs),
     /// A lantern's input basis by beam propagation (each port's LP01 back to the entrance).
     Bpm(commands::bpm::BpmArgs),
     /// Time the hot paths on one core, each against a baseline measured in the same run.
@@ -108,6 +116,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
             nn_epochs,
             nn_samples,
             calib_study_ports,
+            loop_frames,
+            loop_dr0,
         } => {
             let bpm = lantern_model::bpm::BpmSettings {
                 dx_um: bpm_dx_um,
@@ -128,9 +138,12 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 nn_epochs,
                 nn_samples,
                 calib_study_ports,
+                loop_frames,
+                loop_dr0,
             })
         }
         Command::Bpm(args) => commands::bpm::run(&args),
+        Command::Loop(args) => commands::closed_loop::run(&args),
         Command::Calib { command } => commands::calib::run(command),
         Command::Ports { command } => commands::ports::run(command),
         Command::Recon(args) => commands::recon::run(&args),

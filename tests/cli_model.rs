@@ -260,6 +260,10 @@ fn paper_job_writes_its_report_and_figures() {
         "2",
         "--calib-study-ports",
         "5",
+        "--loop-frames",
+        "20",
+        "--loop-dr0",
+        "16",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in [
@@ -281,10 +285,21 @@ fn paper_job_writes_its_report_and_figures() {
     assert!(report.contains("## Reconstruction") && report.contains("| ideal | gradient |"));
     assert!(report.contains("| ideal | nn |") && report.contains("![BPM network training](nn_BPM.loss.png)"));
     assert!(std::fs::metadata(dir.join("nn_ideal.npz")).unwrap().len() > 1000);
+    assert!(report.contains("## Closed loop") && report.contains("![Eventual Strehl](loop/eventual_strehl.png)"));
+    for f in [
+        "loop/strehl.csv",
+        "loop/summary.json",
+        "loop/strehl_vs_time.png",
+        "loop/eventual_strehl.png",
+    ] {
+        assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 100, "{f}");
+    }
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let lantern_stage = &summary["Lantern model"];
     assert_eq!(lantern_stage["ports"], 19);
     assert_eq!(lantern_stage["jacobian_singular_values"].as_array().unwrap().len(), 9);
+    let strehl = summary["Closed loop"]["D/r0=16/single"].as_f64().unwrap();
+    assert!(strehl > 0.0 && strehl <= 1.0, "{strehl}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

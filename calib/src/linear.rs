@@ -3,17 +3,10 @@
 //! `CM = V S^+ U^T` from its SVD (`IM = U S V^T`) with a relative singular-value cutoff or a
 //! Tikhonov term (`S^+ = S / (S^2 + lambda^2)`); `c = CM (y - y_flat)`.
 
-use faer::Mat;
+use lantern_model::dense::regularised_pseudo_inverse;
 use lantern_model::{LanternModel, ModelError, Reconstructor, Result};
 
-/// How the interaction matrix is inverted.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Regularisation {
-    /// Drop singular values below `fraction` of the largest.
-    Cutoff { fraction: f64 },
-    /// `s / (s^2 + lambda^2)`.
-    Tikhonov { lambda: f64 },
-}
+pub use lantern_model::dense::Regularisation;
 
 /// A calibrated linear reconstructor.
 #[derive(Debug, Clone)]
@@ -53,41 +46,14 @@ impl LinearReconstructor {
                 interaction[i * m + k] = (plus[i] - minus[i]) / (2.0 * amplitude_rad);
             }
         }
-        let im = Mat::<f64>::from_fn(n, m, |i, k| interaction[i * m + k]);
-        let svd = im
-            .thin_svd()
-            .map_err(|e| ModelError::Physics(format!("SVD of the interaction matrix failed: {e:?}")))?;
-        let (u, v) = (svd.U(), svd.V());
-        let s: Vec<f64> = (0..n.min(m)).map(|i| svd.S()[i]).collect();
-        let largest = s.iter().copied().fold(0.0, f64::max);
-        let inverse: Vec<f64> = s
-            .iter()
-            .map(|&x| match regularisation {
-                Regularisation::Cutoff { fraction } => {
-                    if x > fraction * largest {
-                        1.0 / x
-                    } else {
-                        0.0
-                    }
-                }
-                Regularisation::Tikhonov { lambda } => x / (x * x + lambda * lambda),
-            })
-            .collect();
-        let mut command = vec![0.0; m * n];
-        for a in 0..m {
-            for i in 0..n {
-                command[a * n + i] = (0..s.len()).map(|r| v[(a, r)] * inverse[r] * u[(i, r)]).sum();
-            }
-        }
-        let mut singular_values = s;
-        singular_values.sort_by(|a, b| b.total_cmp(a));
+        let inverse = regularised_pseudo_inverse(&interaction, n, m, regularisation)?;
         Ok(Self {
             n_ports: n,
             n_modes: m,
             reference,
             interaction,
-            command,
-            singular_values,
+            command: inverse.matrix,
+            singular_values: inverse.singular_values,
         })
     }
 }

@@ -1,7 +1,26 @@
-//! `lantern-loop`: turbulence, DM, modulated pyramid WFS, temporal filters and the multi-WFS
-//! closed loop, on top of `lantern-model` and `lantern-calib`.
+//! `lantern-loop`: the paper's multi-WFS single-conjugate AO loop. Frozen-flow turbulence
+//! ([`turbulence`]), a modal DM ([`modal_dm`]), a modulated pyramid ([`pyramid`]) and its
+//! reconstructor ([`pyramid_calibration`]), the photonic lantern as a second sensor
+//! ([`lantern_wfs`]), the complementary temporal filters ([`temporal_filter`]), a leaky
+//! integrator ([`integrator`]), the Strehl ratio ([`science`]), the loop itself
+//! ([`closed_loop`]) and its TOML scenario ([`scenario`]).
 
+pub mod closed_loop;
 pub mod error;
+pub mod integrator;
+pub mod lantern_wfs;
+pub mod modal_dm;
+pub mod pupil;
+pub mod pyramid;
+pub mod pyramid_calibration;
+pub mod scenario;
+pub mod science;
+pub mod temporal_filter;
+mod transpose;
+pub mod turbulence;
+pub mod von_karman;
 
+pub use closed_loop::{AoSystem, Configuration, ControlSpec, LoopRun, StageTimes, eventual_strehl};
 pub use error::{LoopError, Result};
 pub use lantern_calib;
+pub use scenario::Scenario;

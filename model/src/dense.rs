@@ -2,8 +2,10 @@
 //! instead of copying into matrix types.
 
 use faer::linalg::matmul::matmul;
-use faer::{Accum, MatMut, MatRef, Par};
+use faer::{Accum, Mat, MatMut, MatRef, Par};
 use num_complex::Complex64 as C64;
+
+use crate::error::{ModelError, Result};
 
 /// Whether the left operand of a product is conjugated (`conj(A) B` instead of `A B`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -31,6 +33,72 @@ pub fn matmul_f32(dst: &mut [f32], a: &[f32], b: &[f32], (m, k, n): (usize, usiz
     matmul(dst, Accum::Replace, a, b, 1.0f32, par);
 }
 
+/// How a matrix is inverted from its SVD `A = U S V^T`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Regularisation {
+    /// Drop singular values below `fraction` of the largest.
+    Cutoff { fraction: f64 },
+    /// `S^+ = s / (s^2 + lambda^2)`.
+    Tikhonov { lambda: f64 },
+    /// Tikhonov with `lambda = rcond * s_max`, as hcipy's `inverse_tikhonov`.
+    RelativeTikhonov { rcond: f64 },
+}
+
+/// A regularised pseudo-inverse and the spectrum it came from.
+#[derive(Debug, Clone)]
+pub struct PseudoInverse {
+    /// `V S^+ U^T`, row-major `[cols x rows]`.
+    pub matrix: Vec<f64>,
+    /// Singular values of `A`, descending.
+    pub singular_values: Vec<f64>,
+}
+
+/// The regularised pseudo-inverse of a real row-major `rows x cols` matrix.
+pub fn regularised_pseudo_inverse(
+    a: &[f64],
+    rows: usize,
+    cols: usize,
+    regularisation: Regularisation,
+) -> Result<PseudoInverse> {
+    let svd = MatRef::from_row_major_slice(a, rows, cols)
+        .thin_svd()
+        .map_err(|e| ModelError::Physics(format!("SVD of a {rows} x {cols} matrix failed: {e:?}")))?;
+    let (u, v) = (svd.U(), svd.V());
+    let s: Vec<f64> = (0..rows.min(cols)).map(|i| svd.S()[i]).collect();
+    let largest = s.iter().copied().fold(0.0, f64::max);
+    let tikhonov = |x: f64, lambda: f64| x / (x * x + lambda * lambda);
+    let inverse: Vec<f64> = s
+        .iter()
+        .map(|&x| match regularisation {
+            Regularisation::Cutoff { fraction } => {
+                if x > fraction * largest {
+                    1.0 / x
+                } else {
+                    0.0
+                }
+            }
+            Regularisation::Tikhonov { lambda } => tikhonov(x, lambda),
+            Regularisation::RelativeTikhonov { rcond } => tikhonov(x, rcond * largest),
+        })
+        .collect();
+    let scaled_v = Mat::<f64>::from_fn(cols, s.len(), |i, r| v[(i, r)] * inverse[r]);
+    let mut matrix = vec![0.0; cols * rows];
+    matmul(
+        MatMut::from_row_major_slice_mut(&mut matrix, cols, rows),
+        Accum::Replace,
+        scaled_v.as_ref(),
+        u.transpose(),
+        1.0,
+        Par::rayon(0),
+    );
+    let mut singular_values = s;
+    singular_values.sort_by(|a, b| b.total_cmp(a));
+    Ok(PseudoInverse {
+        matrix,
+        singular_values,
+    })
+}
+
 /// Singular values, descending, of a real row-major `m x n` matrix.
 pub fn singular_values(a: &[f64], m: usize, n: usize) -> Vec<f64> {
     let a = MatRef::from_row_major_slice(a, m, n);
@@ -56,6 +124,36 @@ mod tests {
                 assert!((d[i * n + j] - want).norm() < 1e-12);
             }
         }
+    }
+
+    #[test]
+    fn pseudo_inverse_inverts_a_full_rank_matrix_and_damps_a_weak_direction() {
+        let (rows, cols) = (5, 3);
+        let a: Vec<f64> = (0..rows * cols).map(|i| ((i * 7 % 11) as f64 - 5.0) / 3.0).collect();
+        let exact = regularised_pseudo_inverse(&a, rows, cols, Regularisation::Cutoff { fraction: 0.0 }).unwrap();
+        // pinv(A) A = I for a full column rank A.
+        for i in 0..cols {
+            for j in 0..cols {
+                let v: f64 = (0..rows).map(|k| exact.matrix[i * rows + k] * a[k * cols + j]).sum();
+                assert!((v - if i == j { 1.0 } else { 0.0 }).abs() < 1e-12, "{i} {j}: {v}");
+            }
+        }
+        // Tikhonov shrinks A^+ A to s^2 / (s^2 + lambda^2) along each singular direction: its trace.
+        let lambda = 0.7;
+        let damped = regularised_pseudo_inverse(&a, rows, cols, Regularisation::Tikhonov { lambda }).unwrap();
+        let trace: f64 = (0..cols)
+            .map(|i| {
+                (0..rows)
+                    .map(|k| damped.matrix[i * rows + k] * a[k * cols + i])
+                    .sum::<f64>()
+            })
+            .sum();
+        let want: f64 = exact
+            .singular_values
+            .iter()
+            .map(|s| s * s / (s * s + lambda * lambda))
+            .sum();
+        assert!((trace - want).abs() < 1e-12, "{trace} vs {want}");
     }
 
     #[test]

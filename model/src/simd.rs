@@ -64,6 +64,7 @@ pub fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
 }
 
 /// Defines `$name` as a dispatcher over the kernel `$kernel::<FMA>` (same arguments).
+#[macro_export]
 macro_rules! multiversion {
     ($(#[$meta:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) => $kernel:ident) => {
         $(#[$meta])* $vis fn $name($($arg: $ty),*) {
@@ -87,4 +88,4 @@ macro_rules! multiversion {
     };
 }
 
-pub(crate) use multiversion;
+pub use crate::multiversion;

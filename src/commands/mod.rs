@@ -4,6 +4,7 @@ pub mod analyze;
 pub mod bench;
 pub mod bpm;
 pub mod calib;
+pub mod closed_loop;
 pub mod model;
 pub mod nn;
 pub mod ports;

@@ -4,6 +4,7 @@
 mod bpm_stage;
 mod characterization_stage;
 mod lantern_stage;
+mod loop_stage;
 mod reconstruction_stage;
 
 use std::path::PathBuf;
@@ -29,6 +30,10 @@ pub struct Context {
     pub nn_samples: usize,
     /// Ports of the random problems in the characterization study.
     pub calib_study_ports: usize,
+    /// Frames of each closed-loop run.
+    pub loop_frames: usize,
+    /// D/r0 values of the closed loop.
+    pub loop_dr0: Vec<f64>,
 }
 
 impl Context {
@@ -62,6 +67,7 @@ const STAGES: &[(&str, Stage)] = &[
     ("BPM lantern", bpm_stage::run),
     ("reconstruction", reconstruction_stage::run),
     ("characterization", characterization_stage::run),
+    ("closed loop", loop_stage::run),
 ];
 
 pub fn run(ctx: Context) -> Result<(), CliError> {

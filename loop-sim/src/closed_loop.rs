@@ -1,0 +1,317 @@
+//! The single-conjugate AO loop of the paper (section 5): frozen-flow turbulence, one modal DM,
+//! a modulated pyramid on the common path and the photonic lantern behind a static NCPA that
+//! only it sees, at `f_loop` with one frame of delay.
+//!
+//! Each frame: the residual `phi = phi_turbulence - phi_DM` reaches the pyramid, and
+//! `phi + phi_NCPA` the lantern and the science camera (the PSF at the lantern's entrance).
+//! The pyramid's reconstruction `p` covers every DM mode. In the single-WFS configuration the
+//! residual estimate is `e = p`. In a multi-WFS configuration, from `lantern_start_frame` on, the
+//! modes the lantern senses get `e = H(p) + L(l)` (the paper's complementary filters on the
+//! pyramid's and the lantern's reconstructions, `l` in DM modes); the others keep `e = p`. The
+//! leaky integrator turns `e` into the next frame's commands.
+//!
+//! Since `H + L` is the identity, the lantern's contribution is `L(l - p)`: the low-passed
+//! disagreement of the two sensors, which is the NCPA where the lantern reads right. Where it
+//! reads wrong (a residual beyond its reconstructor's range) that disagreement integrates into a
+//! low-order DM shape that pushes the lantern further out of range: the runaway that makes the
+//! paper's multi-WFS loop lose to the pyramid alone at high D/r0. The range guard breaks it: a
+//! frame whose `|l - p|` (RMS over the sensed modes) exceeds `lantern_range_rad` feeds `l = p` to
+//! the low pass (the lantern is ignored for that frame), so the lantern's authority over the DM is
+//! bounded by its range. `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`.
+
+use std::time::Instant;
+
+use lantern_model::Reconstructor;
+use num_complex::Complex64 as C64;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, parameter_error};
+use crate::integrator::LeakyIntegrator;
+use crate::lantern_wfs::LanternWfs;
+use crate::modal_dm::ModalDm;
+use crate::pupil::Pupil;
+use crate::pyramid::ModulatedPyramid;
+use crate::pyramid_calibration::PyramidReconstructor;
+use crate::science::strehl_on_axis;
+use crate::temporal_filter::{Band, TemporalFilter, filter_alpha};
+use crate::turbulence::InfinitePhaseScreen;
+
+/// Controller parameters (the paper's: 800 Hz, gain 0.3, leak 0.999, 30 Hz, lantern from frame
+/// 100).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControlSpec {
+    pub loop_rate_hz: f64,
+    pub gain: f64,
+    pub leak: f64,
+    pub cutoff_hz: f64,
+    pub lantern_start_frame: usize,
+    pub frames: usize,
+    /// Weight `g` of the lantern path (1: the paper's split).
+    pub lantern_gain: f64,
+    /// Frames where the lantern and the pyramid disagree by more than this RMS over the sensed
+    /// modes (radians) ignore the lantern (infinite: the paper's loop, no guard).
+    pub lantern_range_rad: f64,
+}
+
+impl Default for ControlSpec {
+    fn default() -> Self {
+        Self {
+            loop_rate_hz: 800.0,
+            gain: 0.3,
+            leak: 0.999,
+            cutoff_hz: 30.0,
+            lantern_start_frame: 100,
+            frames: 1000,
+            lantern_gain: 1.0,
+            lantern_range_rad: 0.6,
+        }
+    }
+}
+
+impl ControlSpec {
+    /// Checks every parameter's range.
+    pub fn validated(self) -> Result<Self> {
+        let origin = "control";
+        let positive = |what: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(parameter_error(origin, what, v, "a positive number"))
+            }
+        };
+        positive("loop_rate_hz", self.loop_rate_hz)?;
+        positive("cutoff_hz", self.cutoff_hz)?;
+        if !(self.gain.is_finite() && self.gain > 0.0 && self.gain <= 1.0) {
+            return Err(parameter_error(origin, "gain", self.gain, "in (0, 1]"));
+        }
+        if !(self.leak.is_finite() && self.leak > 0.0 && self.leak <= 1.0) {
+            return Err(parameter_error(origin, "leak", self.leak, "in (0, 1]"));
+        }
+        if !(self.lantern_gain.is_finite() && (0.0..=1.0).contains(&self.lantern_gain)) {
+            return Err(parameter_error(origin, "lantern_gain", self.lantern_gain, "in [0, 1]"));
+        }
+        if self.lantern_range_rad.is_nan() || self.lantern_range_rad <= 0.0 {
+            return Err(parameter_error(
+                origin,
+                "lantern_range_rad",
+                self.lantern_range_rad,
+                "> 0 rad (inf: no guard)",
+            ));
+        }
+        if self.frames == 0 {
+            return Err(parameter_error(origin, "frames", 0, "at least 1"));
+        }
+        Ok(self)
+    }
+}
+
+/// The optics and the pyramid's reconstructor, shared by every configuration.
+pub struct AoSystem {
+    pub pupil: Pupil,
+    pub dm: ModalDm,
+    pub pyramid: ModulatedPyramid,
+    pub pyramid_reconstructor: PyramidReconstructor,
+    pub lantern: LanternWfs,
+    /// The static NCPA (radians) on the pupil grid, seen by the lantern and the science camera.
+    pub ncpa: Vec<f64>,
+}
+
+/// Which sensors close the loop.
+#[derive(Clone, Copy)]
+pub enum Configuration<'a> {
+    /// The pyramid alone, unfiltered.
+    Single,
+    /// The pyramid and the lantern with this reconstructor, split by the temporal filters.
+    Multi(&'a dyn Reconstructor),
+}
+
+impl Configuration<'_> {
+    /// `single` or the reconstructor's name.
+    pub fn name(&self) -> &str {
+        match self {
+            Configuration::Single => "single",
+            Configuration::Multi(r) => r.name(),
+        }
+    }
+}
+
+/// Wall time spent in each stage of a run, in seconds.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StageTimes {
+    pub turbulence: f64,
+    pub dm: f64,
+    pub pyramid: f64,
+    pub lantern: f64,
+    pub reconstruction: f64,
+    pub strehl: f64,
+}
+
+impl StageTimes {
+    /// Sum over stages.
+    pub fn total(&self) -> f64 {
+        self.turbulence + self.dm + self.pyramid + self.lantern + self.reconstruction + self.strehl
+    }
+}
+
+/// One run of the loop.
+#[derive(Debug, Clone)]
+pub struct LoopRun {
+    /// Strehl at the lantern's entrance, per frame.
+    pub strehl: Vec<f64>,
+    /// Frames on which the lantern path was applied.
+    pub lantern_frames: usize,
+    /// The DM commands after the last frame.
+    pub final_commands: Vec<f64>,
+    pub times: StageTimes,
+}
+
+/// Seconds since `start`, added to `slot`.
+fn lap(slot: &mut f64, start: &mut Instant) {
+    let now = Instant::now();
+    *slot += (now - *start).as_secs_f64();
+    *start = now;
+}
+
+impl AoSystem {
+    /// Puts the parts together; the NCPA must be sampled on the pupil.
+    pub fn new(
+        pupil: Pupil,
+        dm: ModalDm,
+        pyramid: ModulatedPyramid,
+        pyramid_reconstructor: PyramidReconstructor,
+        lantern: LanternWfs,
+        ncpa: Vec<f64>,
+    ) -> Result<Self> {
+        if ncpa.len() != pupil.amplitude.len() {
+            return Err(crate::error::LoopError::Mismatch {
+                origin: "closed loop".into(),
+                message: format!(
+                    "the NCPA has {} samples, the pupil {}",
+                    ncpa.len(),
+                    pupil.amplitude.len()
+                ),
+            });
+        }
+        Ok(Self {
+            pupil,
+            dm,
+            pyramid,
+            pyramid_reconstructor,
+            lantern,
+            ncpa,
+        })
+    }
+
+    /// Runs `control.frames` frames through `screen` (consumed: each configuration gets its own
+    /// copy of the same realisation); `progress` is called after every frame.
+    pub fn run(
+        &self,
+        mut screen: InfinitePhaseScreen,
+        config: Configuration,
+        control: &ControlSpec,
+        progress: &(dyn Fn() + Sync),
+    ) -> Result<LoopRun> {
+        let control = control.validated()?;
+        let pixels = self.pupil.amplitude.len();
+        let k = self.dm.n_modes();
+        if let Configuration::Multi(r) = config
+            && (r.n_ports() != self.lantern.model().n_ports() || r.n_modes() != self.lantern.model().n_modes())
+        {
+            return Err(crate::error::LoopError::Mismatch {
+                origin: "closed loop".into(),
+                message: format!(
+                    "the {} reconstructor reads {} ports into {} modes, the lantern model has {} ports and {} modes",
+                    r.name(),
+                    r.n_ports(),
+                    r.n_modes(),
+                    self.lantern.model().n_ports(),
+                    self.lantern.model().n_modes()
+                ),
+            });
+        }
+        let sensed = self.lantern.sensed_dm_modes();
+        let alpha = filter_alpha(control.cutoff_hz, control.loop_rate_hz);
+        let mut high = TemporalFilter::new(Band::High, alpha, sensed.len());
+        let mut low = TemporalFilter::new(Band::Low, alpha, sensed.len());
+        let mut integrator = LeakyIntegrator::new(control.gain, control.leak, k);
+        let dt = 1.0 / control.loop_rate_hz;
+        let (mut turbulence, mut mirror) = (vec![0.0; pixels], vec![0.0; pixels]);
+        let mut residual = vec![0.0; pixels];
+        let mut field = vec![C64::default(); pixels];
+        let mut run = LoopRun {
+            strehl: Vec::with_capacity(control.frames),
+            lantern_frames: 0,
+            final_commands: Vec::new(),
+            times: StageTimes::default(),
+        };
+        let t = &mut run.times;
+        for frame in 0..control.frames {
+            let mut clock = Instant::now();
+            if frame > 0 {
+                screen.advance(dt)?;
+            }
+            screen.phase_into(&mut turbulence);
+            lap(&mut t.turbulence, &mut clock);
+            self.dm.phase_into(integrator.commands(), &mut mirror);
+            for ((r, a), b) in residual.iter_mut().zip(&turbulence).zip(&mirror) {
+                *r = a - b;
+            }
+            lap(&mut t.dm, &mut clock);
+            self.pupil.field_into(&residual, &mut field);
+            let signal = self.pyramid.signal(&field);
+            lap(&mut t.pyramid, &mut clock);
+            let mut error = self.pyramid_reconstructor.reconstruct(&signal);
+            lap(&mut t.reconstruction, &mut clock);
+            // The lantern and the science camera see the NCPA.
+            for (r, n) in residual.iter_mut().zip(&self.ncpa) {
+                *r += n;
+            }
+            self.pupil.field_into(&residual, &mut field);
+            if let Configuration::Multi(reconstructor) = config
+                && frame >= control.lantern_start_frame
+            {
+                let intensities = self.lantern.intensities(&field);
+                lap(&mut t.lantern, &mut clock);
+                let lantern_dm = self.lantern.to_dm(&reconstructor.reconstruct(&intensities)?);
+                let pyramid_sensed: Vec<f64> = sensed.iter().map(|&j| error[j]).collect();
+                let lantern_sensed: Vec<f64> = sensed.iter().map(|&j| lantern_dm[j]).collect();
+                let disagreement = (pyramid_sensed
+                    .iter()
+                    .zip(&lantern_sensed)
+                    .map(|(p, l)| (p - l).powi(2))
+                    .sum::<f64>()
+                    / sensed.len().max(1) as f64)
+                    .sqrt();
+                let trusted = disagreement <= control.lantern_range_rad;
+                if trusted {
+                    run.lantern_frames += 1;
+                }
+                let h = high.step(&pyramid_sensed).to_vec();
+                let l = low.step(if trusted { &lantern_sensed } else { &pyramid_sensed });
+                let g = control.lantern_gain;
+                for (i, &j) in sensed.iter().enumerate() {
+                    error[j] += g * (h[i] + l[i] - error[j]);
+                }
+                lap(&mut t.reconstruction, &mut clock);
+            }
+            run.strehl.push(strehl_on_axis(&field, &self.pupil.amplitude));
+            lap(&mut t.strehl, &mut clock);
+            integrator.update(&error);
+            progress();
+        }
+        run.final_commands = integrator.commands().to_vec();
+        Ok(run)
+    }
+}
+
+/// Mean over the last 400 frames, or the last 40 % of shorter runs (the paper's eventual Strehl).
+pub fn eventual_strehl(strehl: &[f64]) -> f64 {
+    let tail = if strehl.len() >= 1000 {
+        400
+    } else {
+        ((strehl.len() as f64 * 0.4).round() as usize).max(1)
+    };
+    let tail = &strehl[strehl.len().saturating_sub(tail)..];
+    tail.iter().sum::<f64>() / tail.len() as f64
+}

@@ -1,0 +1,169 @@
+//! The photonic lantern as the loop's second wavefront sensor.
+//!
+//! The lantern's collapsed model (design.md: `y = |T (a exp(i phi))|^2` on its own `P x P`
+//! pupil) is driven by the loop's pupil field binned `b x b` onto the model's grid (the mean
+//! complex field of each block: the model only resolves low orders). Its reconstructor returns
+//! the model's modal coefficients; [`LanternWfs::to_dm`] maps them onto the DM's Zernike modes
+//! by least squares on the model's pupil, so a fitted or BPM model with any mode set drives the
+//! same mirror.
+
+use lantern_model::dense::{Regularisation, regularised_pseudo_inverse};
+use lantern_model::zernike::ZernikeBasis;
+use lantern_model::{Grid, LanternModel};
+use num_complex::Complex64 as C64;
+
+use crate::error::{LoopError, Result};
+use crate::modal_dm::{FIRST_NOLL, ModalDm};
+use crate::pupil::Pupil;
+
+/// The largest mean difference between the loop's binned aperture and the model's pupil.
+const PUPIL_TOLERANCE: f64 = 0.05;
+
+/// The lantern's optics on the loop's pupil.
+#[derive(Debug, Clone)]
+pub struct LanternWfs {
+    model: LanternModel,
+    binning: usize,
+    /// Flat model-pupil indices with non-zero amplitude.
+    active: Vec<usize>,
+    /// `[N x A]`, the pupil-to-ports operator on those pixels.
+    to_ports_active: Vec<C64>,
+    /// `[K x M]`: DM commands of each of the model's modes.
+    to_dm: Vec<f64>,
+}
+
+impl LanternWfs {
+    /// Puts `model` behind the loop's `pupil`; refused if the loop's sampling is not a whole
+    /// multiple of the model's or if the two pupils differ.
+    pub fn new(model: LanternModel, pupil: &Pupil, dm: &ModalDm) -> Result<Self> {
+        let origin = "lantern wfs";
+        let (n, p) = (pupil.pixels(), model.pupil_pixels());
+        if n % p != 0 {
+            return Err(LoopError::Mismatch {
+                origin: origin.into(),
+                message: format!(
+                    "the loop's pupil has {n} pixels, not a whole multiple of the lantern model's {p}: set telescope.pupil_pixels to {}",
+                    p * (n / p).max(1)
+                ),
+            });
+        }
+        let binning = n / p;
+        let binned = bin(
+            &pupil.amplitude.iter().map(|&a| C64::new(a, 0.0)).collect::<Vec<_>>(),
+            n,
+            binning,
+        );
+        let amplitude = model.pupil_amplitude();
+        let (peak, total) = (
+            amplitude.iter().copied().fold(0.0, f64::max),
+            amplitude.iter().sum::<f64>(),
+        );
+        let difference: f64 = binned
+            .iter()
+            .zip(amplitude)
+            .map(|(b, &a)| (b.re - a / peak).abs())
+            .sum();
+        if total == 0.0 || difference * peak / total > PUPIL_TOLERANCE {
+            return Err(LoopError::Mismatch {
+                origin: origin.into(),
+                message: format!(
+                    "the lantern model's pupil differs from the loop's circular aperture (mean difference {:.3}); build the model for the same unobstructed pupil",
+                    difference * peak / total
+                ),
+            });
+        }
+        let active: Vec<usize> = (0..p * p).filter(|&i| amplitude[i] > 0.0).collect();
+        let to_ports = model.to_ports();
+        let ports = model.n_ports();
+        let to_ports_active = (0..ports)
+            .flat_map(|r| active.iter().map(move |&i| (r, i)))
+            .map(|(r, i)| to_ports[r * p * p + i] * peak)
+            .collect();
+        let to_dm = mode_map(&model, &active, pupil.spec.diameter_m, dm)?;
+        Ok(Self {
+            model,
+            binning,
+            active,
+            to_ports_active,
+            to_dm,
+        })
+    }
+
+    /// The lantern model.
+    pub fn model(&self) -> &LanternModel {
+        &self.model
+    }
+
+    /// Port intensities of a loop pupil field.
+    pub fn intensities(&self, pupil_field: &[C64]) -> Vec<f64> {
+        let p = self.model.pupil_pixels();
+        let field = bin(pupil_field, p * self.binning, self.binning);
+        let on_active: Vec<C64> = self.active.iter().map(|&i| field[i]).collect();
+        self.to_ports_active
+            .chunks_exact(on_active.len())
+            .map(|row| row.iter().zip(&on_active).map(|(t, u)| t * u).sum::<C64>().norm_sqr())
+            .collect()
+    }
+
+    /// DM commands `[K]` of the model's coefficients `[M]`.
+    pub fn to_dm(&self, coefficients: &[f64]) -> Vec<f64> {
+        let m = self.model.n_modes();
+        assert_eq!(coefficients.len(), m, "lantern coefficients");
+        self.to_dm
+            .chunks_exact(m)
+            .map(|row| row.iter().zip(coefficients).map(|(t, c)| t * c).sum())
+            .collect()
+    }
+
+    /// DM modes that the lantern's modes touch (a row of `to_dm` above 1e-3 in magnitude).
+    pub fn sensed_dm_modes(&self) -> Vec<usize> {
+        let m = self.model.n_modes();
+        (0..self.to_dm.len() / m)
+            .filter(|&k| self.to_dm[k * m..(k + 1) * m].iter().any(|v| v.abs() > 1e-3))
+            .collect()
+    }
+}
+
+/// Mean of each `b x b` block of an `n x n` field.
+fn bin(field: &[C64], n: usize, b: usize) -> Vec<C64> {
+    if b == 1 {
+        return field.to_vec();
+    }
+    let p = n / b;
+    let mut out = vec![C64::default(); p * p];
+    for (y, row) in field.chunks_exact(n).enumerate() {
+        let target = &mut out[(y / b) * p..(y / b + 1) * p];
+        for (x, v) in row.iter().enumerate() {
+            target[x / b] += v;
+        }
+    }
+    let scale = 1.0 / (b * b) as f64;
+    out.iter_mut().for_each(|v| *v *= scale);
+    out
+}
+
+/// Least-squares DM commands of each model mode on the model's pupil: `pinv(Z_dm) Z_model`.
+fn mode_map(model: &LanternModel, active: &[usize], diameter_m: f64, dm: &ModalDm) -> Result<Vec<f64>> {
+    let (p, m, k) = (model.pupil_pixels(), model.n_modes(), dm.n_modes());
+    let grid = Grid::cell_centred(p, diameter_m);
+    let zernikes = ZernikeBasis::noll_range(&grid, diameter_m, FIRST_NOLL, k)?;
+    let a = active.len();
+    let design: Vec<f64> = active
+        .iter()
+        .flat_map(|&i| (0..k).map(move |j| (i, j)))
+        .map(|(i, j)| zernikes.mode(j)[i])
+        .collect();
+    let inverse = regularised_pseudo_inverse(&design, a, k, Regularisation::Cutoff { fraction: 1e-6 })?;
+    let modes = model.modes();
+    let mut map = vec![0.0; k * m];
+    for j in 0..k {
+        for mode in 0..m {
+            map[j * m + mode] = active
+                .iter()
+                .enumerate()
+                .map(|(r, &i)| inverse.matrix[j * a + r] * modes[mode * p * p + i])
+                .sum();
+        }
+    }
+    Ok(map)
+}

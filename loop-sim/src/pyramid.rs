@@ -1,0 +1,367 @@
+//! The modulated pyramid wavefront sensor (Ragazzoni 1996), simulated with FFTs.
+//!
+//! The pupil field `E` (n x n pixels) is zero-padded to `M = q n` and Fourier transformed to the
+//! focal plane, sampled at `lambda / (q D)`. The pyramid is the phase mask
+//! `exp(-2 pi i s (|u| + |v|) / M)` (`u, v` focal pixels from the apex, `s = M / 4`): each facet
+//! is a tilt that sends its quadrant of the focal plane to one of four pupil images, centred
+//! `q D / 2` apart in the `M x M` output plane. Modulation moves the PSF around a circle of
+//! radius `r_mod` (in `lambda / D`) in `steps` positions; we move the mask instead, which leaves
+//! every output intensity unchanged (the two differ by a tilt of the output field), so one
+//! forward transform serves every step. The focal plane is sampled at half-integer pixels from
+//! the apex, so no sample sits on a facet edge. The image is the sum of the steps' intensities.
+//!
+//! Detector pixels bin the pupil images `b x b`. The signal is the detector's valid pixels (inside
+//! the four pupil footprints) divided by the total flux, minus the same for a flat wavefront.
+//! The FFTs run in single precision: intensities to about 1e-6 relative.
+
+use std::sync::{Arc, Mutex};
+
+use num_complex::{Complex32 as C32, Complex64 as C64};
+use rayon::prelude::*;
+use rustfft::{Fft, FftPlanner};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, parameter_error};
+use crate::pupil::Pupil;
+use crate::transpose::{gather_columns, gather_columns_scaled};
+
+/// Optical and detector parameters of the pyramid.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PyramidSpec {
+    /// Modulation radius in `lambda / D` (paper: 5).
+    pub modulation_radius_lambda_over_d: f64,
+    /// Modulation positions per cycle (paper: 12).
+    pub modulation_steps: usize,
+    /// Focal-plane sampling `q` (pixels per `lambda / D`); the pupil images are `q D / 2` apart.
+    pub focal_sampling: usize,
+    /// Pupil pixels per detector pixel along each axis.
+    pub detector_binning: usize,
+}
+
+impl Default for PyramidSpec {
+    fn default() -> Self {
+        Self {
+            modulation_radius_lambda_over_d: 5.0,
+            modulation_steps: 12,
+            focal_sampling: 3,
+            detector_binning: 2,
+        }
+    }
+}
+
+/// Pupil-image windows on each axis: their first output pixel.
+fn window_starts(m: usize, n: usize) -> [usize; 2] {
+    [m / 4 - n / 2, 3 * m / 4 - n / 2]
+}
+
+/// Pyramid phase along one axis at FFT index `u` for a mask displaced by `offset` pixels.
+fn facet_phasors(m: usize, offset: f64) -> Vec<C32> {
+    let s = m as f64 / 4.0;
+    (0..m)
+        .map(|u| {
+            let f = if u < m / 2 { u as f64 } else { u as f64 - m as f64 } + 0.5;
+            let phase = -2.0 * std::f64::consts::PI * s * (f + offset).abs() / m as f64;
+            C32::new(phase.cos() as f32, phase.sin() as f32)
+        })
+        .collect()
+}
+
+/// Buffers of one worker, kept between frames so that no frame allocates (or page-faults).
+struct Scratch {
+    /// `M x M`: the padded pupil, then a modulation step's focal field and its first transform.
+    work: Vec<C32>,
+    /// The rows of the output plane inside the pupil images.
+    rows: Vec<C32>,
+    fft: Vec<C32>,
+    /// The four pupil images `[4, n, n]` summed over the steps.
+    images: Vec<f32>,
+}
+
+lantern_model::multiversion! {
+    /// Every `m`-long row of `out` is the same row of `a` times `b`, elementwise.
+    fn multiply_rows(out: &mut [C32], a: &[C32], b: &[C32]) => multiply_rows_kernel
+}
+
+#[inline(always)]
+fn multiply_rows_kernel<const FMA: bool>(out: &mut [C32], a: &[C32], b: &[C32]) {
+    for (row, focal) in out.chunks_exact_mut(b.len()).zip(a.chunks_exact(b.len())) {
+        for ((o, x), y) in row.iter_mut().zip(focal).zip(b) {
+            *o = C32::new(x.re * y.re - x.im * y.im, x.re * y.im + x.im * y.re);
+        }
+    }
+}
+
+lantern_model::multiversion! {
+    /// Adds `|z|^2` of the pupil-image windows of `rows` (`n` rows per window row, each `m`
+    /// long, windows starting at columns `starts`) into the unbinned `images` `[4, n, n]`.
+    fn accumulate_windows(rows: &[C32], m: usize, n: usize, starts: [usize; 2], images: &mut [f32]) => accumulate_kernel
+}
+
+#[inline(always)]
+fn accumulate_kernel<const FMA: bool>(rows: &[C32], m: usize, n: usize, starts: [usize; 2], images: &mut [f32]) {
+    for (r, row) in rows.chunks_exact(m).enumerate() {
+        let (qy, iy) = (r / n, r % n);
+        for (qx, start) in starts.into_iter().enumerate() {
+            let image = &mut images[((2 * qy + qx) * n + iy) * n..][..n];
+            for (pixel, z) in image.iter_mut().zip(&row[start..start + n]) {
+                *pixel += z.re * z.re + z.im * z.im;
+            }
+        }
+    }
+}
+
+/// A modulated pyramid on a given pupil.
+pub struct ModulatedPyramid {
+    spec: PyramidSpec,
+    n: usize,
+    m: usize,
+    fft: Arc<dyn Fft<f32>>,
+    ifft: Arc<dyn Fft<f32>>,
+    /// `exp(-i pi x / M)` per padded index: samples the focal plane half a pixel off the apex.
+    half_pixel_tilt: Vec<C32>,
+    /// Per modulation step, the mask's factors along the two focal axes.
+    masks: Vec<(Vec<C32>, Vec<C32>)>,
+    /// Output rows inside the pupil images, in detector order.
+    image_rows: Vec<usize>,
+    /// Detector pixels across one pupil image.
+    detector_pixels: usize,
+    /// Flat detector indices `[4][d][d]` inside the pupil footprints.
+    valid: Vec<usize>,
+    /// Normalised flat-wavefront signal on the valid pixels.
+    reference: Vec<f64>,
+    scratch: Mutex<Vec<Scratch>>,
+}
+
+impl std::fmt::Debug for ModulatedPyramid {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ModulatedPyramid")
+            .field("spec", &self.spec)
+            .field("pupil_pixels", &self.n)
+            .field("fft_size", &self.m)
+            .field("signals", &self.valid.len())
+            .finish()
+    }
+}
+
+impl ModulatedPyramid {
+    /// The pyramid on `pupil`, with its flat-wavefront reference.
+    pub fn new(pupil: &Pupil, spec: PyramidSpec) -> Result<Self> {
+        let origin = "pyramid";
+        let r = spec.modulation_radius_lambda_over_d;
+        if !(r.is_finite() && r >= 0.0) {
+            return Err(parameter_error(
+                origin,
+                "modulation_radius_lambda_over_d",
+                r,
+                "a radius >= 0",
+            ));
+        }
+        if spec.modulation_steps == 0 {
+            return Err(parameter_error(origin, "modulation_steps", 0, "at least 1"));
+        }
+        if !(2..=8).contains(&spec.focal_sampling) {
+            return Err(parameter_error(origin, "focal_sampling", spec.focal_sampling, "2 to 8"));
+        }
+        let n = pupil.pixels();
+        let b = spec.detector_binning;
+        if b == 0 || n % b != 0 {
+            return Err(parameter_error(
+                origin,
+                "detector_binning",
+                b,
+                &format!("a divisor of the {n} pupil pixels"),
+            ));
+        }
+        let m = spec.focal_sampling * n;
+        if m % 4 != 0 {
+            return Err(parameter_error(
+                origin,
+                "focal_sampling",
+                spec.focal_sampling,
+                "q * pupil_pixels divisible by 4",
+            ));
+        }
+        let mut planner = FftPlanner::<f32>::new();
+        let fft = planner.plan_fft_forward(m);
+        let ifft = planner.plan_fft_inverse(m);
+        let half_pixel_tilt = (0..m)
+            .map(|x| {
+                let phase = -std::f64::consts::PI * x as f64 / m as f64;
+                C32::new(phase.cos() as f32, phase.sin() as f32)
+            })
+            .collect();
+        let q = spec.focal_sampling as f64;
+        let masks = (0..spec.modulation_steps)
+            .map(|k| {
+                let theta = 2.0 * std::f64::consts::PI * k as f64 / spec.modulation_steps as f64;
+                (
+                    facet_phasors(m, q * r * theta.cos()),
+                    facet_phasors(m, q * r * theta.sin()),
+                )
+            })
+            .collect();
+        let image_rows = window_starts(m, n).iter().flat_map(|&start| start..start + n).collect();
+        let d = n / b;
+        // A detector pixel is valid if any pupil pixel it bins is inside the aperture.
+        let footprint: Vec<bool> = (0..d * d)
+            .map(|p| {
+                let (py, px) = (p / d, p % d);
+                (0..b * b).any(|i| pupil.amplitude[(py * b + i / b) * n + px * b + i % b] > 0.0)
+            })
+            .collect();
+        let valid = (0..4)
+            .flat_map(|quadrant| (0..d * d).map(move |p| (quadrant, p)))
+            .filter(|&(_, p)| footprint[p])
+            .map(|(quadrant, p)| quadrant * d * d + p)
+            .collect();
+        let mut pyramid = Self {
+            spec,
+            n,
+            m,
+            fft,
+            ifft,
+            half_pixel_tilt,
+            masks,
+            image_rows,
+            detector_pixels: d,
+            valid,
+            reference: Vec::new(),
+            scratch: Mutex::new(Vec::new()),
+        };
+        let flat: Vec<C64> = pupil.amplitude.iter().map(|&a| C64::new(a, 0.0)).collect();
+        pyramid.reference = pyramid.normalised(&pyramid.detector_image(&flat));
+        Ok(pyramid)
+    }
+
+    /// The parameters.
+    pub fn spec(&self) -> &PyramidSpec {
+        &self.spec
+    }
+
+    /// Number of signals (valid detector pixels).
+    pub fn n_signals(&self) -> usize {
+        self.valid.len()
+    }
+
+    /// Detector pixels across one pupil image.
+    pub fn detector_pixels(&self) -> usize {
+        self.detector_pixels
+    }
+
+    /// The detector image `[4, d, d]` (quadrants ordered `(y low, x low), (y low, x high),
+    /// (y high, x low), (y high, x high)`), in units of the pupil power summed over the steps and
+    /// divided by their number: with `q = 2` the four images hold all the light.
+    pub fn detector_image(&self, pupil_field: &[C64]) -> Vec<f64> {
+        let (n, m) = (self.n, self.m);
+        assert_eq!(pupil_field.len(), n * n, "pyramid pupil field");
+        let mut spectrum = vec![C32::default(); m * m];
+        self.with_scratch(|scratch| self.focal_spectrum(pupil_field, scratch, &mut spectrum));
+        let threads = rayon::current_num_threads().max(1);
+        let per_thread = self.masks.len().div_ceil(threads);
+        let d = self.detector_pixels;
+        let mut image = self
+            .masks
+            .par_chunks(per_thread)
+            .map(|masks| self.with_scratch(|scratch| self.modulate(&spectrum, masks, scratch)))
+            .reduce(
+                || vec![0.0; 4 * d * d],
+                |mut a, b| {
+                    a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                    a
+                },
+            );
+        let scale = 1.0 / ((m as f64).powi(4) * self.masks.len() as f64);
+        image.iter_mut().for_each(|v| *v *= scale);
+        image
+    }
+
+    /// Runs `f` with a worker's buffers from the pool (made on first use).
+    fn with_scratch<T>(&self, f: impl FnOnce(&mut Scratch) -> T) -> T {
+        let taken = self.scratch.lock().expect("the scratch pool is never poisoned").pop();
+        let m = self.m;
+        let mut scratch = taken.unwrap_or_else(|| Scratch {
+            work: vec![C32::default(); m * m],
+            rows: vec![C32::default(); self.image_rows.len() * m],
+            fft: vec![
+                C32::default();
+                self.fft
+                    .get_inplace_scratch_len()
+                    .max(self.ifft.get_inplace_scratch_len())
+            ],
+            images: vec![0.0; 4 * self.n * self.n],
+        });
+        let result = f(&mut scratch);
+        self.scratch
+            .lock()
+            .expect("the scratch pool is never poisoned")
+            .push(scratch);
+        result
+    }
+
+    /// The focal field, transposed (`[u_x][u_y]`), of the padded pupil field.
+    fn focal_spectrum(&self, pupil_field: &[C64], scratch: &mut Scratch, spectrum: &mut [C32]) {
+        let (n, m) = (self.n, self.m);
+        let c0 = (m - n) / 2;
+        let padded = &mut scratch.work;
+        padded.fill(C32::default());
+        for iy in 0..n {
+            let row = &mut padded[(c0 + iy) * m..(c0 + iy + 1) * m];
+            let ty = self.half_pixel_tilt[c0 + iy];
+            for ix in 0..n {
+                let e = pupil_field[iy * n + ix];
+                row[c0 + ix] = C32::new(e.re as f32, e.im as f32) * ty * self.half_pixel_tilt[c0 + ix];
+            }
+        }
+        self.fft
+            .process_with_scratch(&mut padded[c0 * m..(c0 + n) * m], &mut scratch.fft);
+        let all: Vec<usize> = (0..m).collect();
+        gather_columns(padded, m, &all, spectrum);
+        self.fft.process_with_scratch(spectrum, &mut scratch.fft);
+    }
+
+    /// Detector image (unnormalised) of the modulation steps `masks`.
+    fn modulate(&self, spectrum: &[C32], masks: &[(Vec<C32>, Vec<C32>)], scratch: &mut Scratch) -> Vec<f64> {
+        let m = self.m;
+        let (n, b) = (self.n, self.spec.detector_binning);
+        let [low, high] = window_starts(m, n);
+        let Scratch {
+            work,
+            rows,
+            fft,
+            images,
+        } = scratch;
+        images.fill(0.0);
+        for (mask_x, mask_y) in masks {
+            // The mask is separable: its y factor multiplies each row before the transform along
+            // y, its x factor each column on the way into the transform along x.
+            multiply_rows(work, spectrum, mask_y);
+            self.ifft.process_with_scratch(work, fft);
+            gather_columns_scaled(work, m, &self.image_rows, mask_x, rows);
+            self.ifft.process_with_scratch(rows, fft);
+            accumulate_windows(rows, m, n, [low, high], images);
+        }
+        // Bin onto the detector, in double precision.
+        let d = self.detector_pixels;
+        let mut detector = vec![0.0f64; 4 * d * d];
+        for (i, &v) in images.iter().enumerate() {
+            let (image, y, x) = (i / (n * n), (i / n) % n, i % n);
+            detector[(image * d + y / b) * d + x / b] += v as f64;
+        }
+        detector
+    }
+
+    /// Valid pixels of a detector image divided by its total flux.
+    fn normalised(&self, image: &[f64]) -> Vec<f64> {
+        let total: f64 = image.iter().sum();
+        let scale = if total > 0.0 { 1.0 / total } else { 0.0 };
+        self.valid.iter().map(|&i| image[i] * scale).collect()
+    }
+
+    /// The sensor's signal for a pupil field: normalised valid pixels minus the flat reference.
+    pub fn signal(&self, pupil_field: &[C64]) -> Vec<f64> {
+        let mut s = self.normalised(&self.detector_image(pupil_field));
+        s.iter_mut().zip(&self.reference).for_each(|(v, r)| *v -= r);
+        s
+    }
+}

@@ -1,0 +1,204 @@
+//! A closed-loop scenario as TOML (`examples/paper-scao.toml` is the paper's system): telescope,
+//! turbulence, DM, pyramid, lantern, control and NCPA. Every table and field has the paper's
+//! default, so a file only states what differs; unknown fields are refused.
+
+use std::path::{Path, PathBuf};
+
+use lantern_model::zernike::ZernikeBasis;
+use serde::{Deserialize, Serialize};
+
+use crate::closed_loop::ControlSpec;
+use crate::error::{LoopError, Result, parameter_error};
+use crate::pupil::{Pupil, TelescopeSpec};
+use crate::pyramid::PyramidSpec;
+use crate::pyramid_calibration::PyramidCalibrationSpec;
+use crate::turbulence::ScreenSpec;
+
+/// One frozen-flow layer and the strengths to study.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TurbulenceSpec {
+    /// `D / r0` at the sensing wavelength, one run per value.
+    pub d_over_r0: Vec<f64>,
+    pub outer_scale_m: f64,
+    pub wind_speed_m_per_s: f64,
+    /// Direction the screen moves, from +x towards +y.
+    pub wind_direction_deg: f64,
+}
+
+impl Default for TurbulenceSpec {
+    fn default() -> Self {
+        Self {
+            d_over_r0: vec![8.0, 16.0, 32.0, 64.0],
+            outer_scale_m: 50.0,
+            wind_speed_m_per_s: 10.0,
+            wind_direction_deg: 0.0,
+        }
+    }
+}
+
+impl TurbulenceSpec {
+    /// The phase screen of one `D / r0` on the pupil.
+    pub fn screen(&self, telescope: &TelescopeSpec, d_over_r0: f64) -> Result<ScreenSpec> {
+        if !(d_over_r0.is_finite() && d_over_r0 > 0.0) {
+            return Err(parameter_error(
+                "turbulence",
+                "d_over_r0",
+                d_over_r0,
+                "a positive number",
+            ));
+        }
+        let direction = self.wind_direction_deg.to_radians();
+        Ok(ScreenSpec {
+            pixels: telescope.pupil_pixels,
+            pixel_m: telescope.diameter_m / telescope.pupil_pixels as f64,
+            r0_m: telescope.diameter_m / d_over_r0,
+            outer_scale_m: self.outer_scale_m,
+            velocity_m_per_s: [
+                self.wind_speed_m_per_s * direction.cos(),
+                self.wind_speed_m_per_s * direction.sin(),
+            ],
+        })
+    }
+}
+
+/// The deformable mirror.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DmSpec {
+    /// Zernike modes from Noll 2 (20 x 20 actuators: about 300).
+    pub modes: usize,
+}
+
+impl Default for DmSpec {
+    fn default() -> Self {
+        Self { modes: 300 }
+    }
+}
+
+/// Which lantern the loop uses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LanternSpec {
+    /// A lantern model `.npz` (a BPM basis made into a model, or a bench-fitted one), relative
+    /// to the scenario file; `None`: the ideal lantern on `pupil_pixels`.
+    pub model: Option<PathBuf>,
+    /// Pupil pixels of the ideal lantern's model (must divide the loop's).
+    pub pupil_pixels: usize,
+    /// Seed of the ideal lantern's propagation matrix.
+    pub seed: u64,
+    /// Trained network weights for the `nn` configuration, relative to the scenario file.
+    pub network: Option<PathBuf>,
+}
+
+impl Default for LanternSpec {
+    fn default() -> Self {
+        Self {
+            model: None,
+            pupil_pixels: 60,
+            seed: 1,
+            network: None,
+        }
+    }
+}
+
+/// A static non-common-path aberration in Zernike modes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NcpaSpec {
+    pub nolls: Vec<usize>,
+    pub rad: Vec<f64>,
+}
+
+impl Default for NcpaSpec {
+    /// The paper's: 0.3 rad of focus.
+    fn default() -> Self {
+        Self {
+            nolls: vec![4],
+            rad: vec![0.3],
+        }
+    }
+}
+
+impl NcpaSpec {
+    /// The NCPA's phase on the pupil (zero outside).
+    pub fn phase(&self, pupil: &Pupil) -> Result<Vec<f64>> {
+        if self.nolls.len() != self.rad.len() {
+            return Err(parameter_error(
+                "ncpa",
+                "rad",
+                format!("{} values", self.rad.len()),
+                &format!("one per Noll index ({})", self.nolls.len()),
+            ));
+        }
+        if let Some(bad) = self.rad.iter().find(|v| !v.is_finite()) {
+            return Err(parameter_error("ncpa", "rad", bad, "finite radians"));
+        }
+        let basis = ZernikeBasis::new(&pupil.grid, pupil.spec.diameter_m, &self.nolls)?;
+        let mut phase = vec![0.0; pupil.amplitude.len()];
+        for (i, &c) in self.rad.iter().enumerate() {
+            for ((p, z), a) in phase.iter_mut().zip(basis.mode(i)).zip(&pupil.amplitude) {
+                *p += c * z * a;
+            }
+        }
+        Ok(phase)
+    }
+}
+
+/// The whole scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    pub telescope: TelescopeSpec,
+    pub turbulence: TurbulenceSpec,
+    pub dm: DmSpec,
+    pub pyramid: PyramidSpec,
+    pub pyramid_calibration: PyramidCalibrationSpec,
+    pub lantern: LanternSpec,
+    pub control: ControlSpec,
+    pub ncpa: NcpaSpec,
+}
+
+impl Scenario {
+    /// Reads and checks a scenario; the lantern's paths become relative to the file's folder.
+    pub fn load(path: &Path) -> Result<Self> {
+        let scenario_error = |message: String| LoopError::Scenario {
+            path: path.to_path_buf(),
+            message,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| scenario_error(format!("cannot read: {e}")))?;
+        let mut scenario: Scenario = toml::from_str(&text).map_err(|e| scenario_error(e.to_string()))?;
+        let folder = path.parent().unwrap_or(Path::new("."));
+        for file in [&mut scenario.lantern.model, &mut scenario.lantern.network]
+            .into_iter()
+            .flatten()
+        {
+            if file.is_relative() {
+                *file = folder.join(&*file);
+            }
+        }
+        scenario.validate().map_err(|e| scenario_error(e.to_string()))?;
+        Ok(scenario)
+    }
+
+    /// Checks the parts that can be checked without building them.
+    pub fn validate(&self) -> Result<()> {
+        Pupil::new(self.telescope)?;
+        self.control.validated()?;
+        if self.turbulence.d_over_r0.is_empty() {
+            return Err(parameter_error("turbulence", "d_over_r0", "[]", "at least one value"));
+        }
+        for &d in &self.turbulence.d_over_r0 {
+            self.turbulence.screen(&self.telescope, d)?;
+        }
+        if self.lantern.pupil_pixels == 0 || self.telescope.pupil_pixels % self.lantern.pupil_pixels != 0 {
+            return Err(parameter_error(
+                "lantern",
+                "pupil_pixels",
+                self.lantern.pupil_pixels,
+                &format!("a divisor of telescope.pupil_pixels = {}", self.telescope.pupil_pixels),
+            ));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,139 @@
+//! The closed loop end to end on a small system: the lantern corrects the NCPA that the pyramid
+//! cannot see, and the loop is deterministic.
+
+use lantern_calib::{LinearReconstructor, Regularisation};
+use lantern_loop::closed_loop::{AoSystem, Configuration, ControlSpec};
+use lantern_loop::lantern_wfs::LanternWfs;
+use lantern_loop::modal_dm::ModalDm;
+use lantern_loop::pupil::{Pupil, TelescopeSpec};
+use lantern_loop::pyramid::{ModulatedPyramid, PyramidSpec};
+use lantern_loop::pyramid_calibration::{PyramidCalibrationSpec, PyramidReconstructor};
+use lantern_loop::scenario::{NcpaSpec, TurbulenceSpec};
+use lantern_loop::turbulence::InfinitePhaseScreen;
+use lantern_model::ideal_lantern::IdealLanternSpec;
+use lantern_model::{Injection, LanternModel, LanternOptics};
+
+const PUPIL: usize = 40;
+const FOCUS: usize = 2; // DM mode index of Noll 4.
+
+fn ideal_lantern(pixels: usize) -> LanternModel {
+    let injection = Injection {
+        pupil_pixels: pixels,
+        ..Injection::default()
+    };
+    let lantern = IdealLanternSpec::default().build(1.55, 1).unwrap();
+    let nolls: Vec<usize> = (2..11).collect();
+    LanternOptics::new(injection, &nolls, lantern.basis, lantern.propagation)
+        .unwrap()
+        .collapse()
+        .unwrap()
+}
+
+fn system() -> AoSystem {
+    let telescope = TelescopeSpec {
+        pupil_pixels: PUPIL,
+        ..TelescopeSpec::default()
+    };
+    let pupil = Pupil::new(telescope).unwrap();
+    let dm = ModalDm::new(&pupil, 30).unwrap();
+    let pyramid = ModulatedPyramid::new(
+        &pupil,
+        PyramidSpec {
+            focal_sampling: 2,
+            ..PyramidSpec::default()
+        },
+    )
+    .unwrap();
+    let reconstructor =
+        PyramidReconstructor::calibrate(&pupil, &dm, &pyramid, PyramidCalibrationSpec::default(), &|| ()).unwrap();
+    let lantern = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm).unwrap();
+    let ncpa = NcpaSpec::default().phase(&pupil).unwrap();
+    AoSystem::new(pupil, dm, pyramid, reconstructor, lantern, ncpa).unwrap()
+}
+
+fn screen(system: &AoSystem, d_over_r0: f64) -> InfinitePhaseScreen {
+    let spec = TurbulenceSpec::default().screen(&system.pupil.spec, d_over_r0).unwrap();
+    InfinitePhaseScreen::new(&spec, 7).unwrap()
+}
+
+#[test]
+fn the_lantern_corrects_the_ncpa_that_the_pyramid_cannot_see() {
+    let system = system();
+    let linear =
+        LinearReconstructor::calibrate(system.lantern.model(), 0.01, Regularisation::Cutoff { fraction: 1e-3 })
+            .unwrap();
+    let control = ControlSpec {
+        frames: 300,
+        ..ControlSpec::default()
+    };
+    let single = system
+        .run(screen(&system, 2.0), Configuration::Single, &control, &|| ())
+        .unwrap();
+    let multi = system
+        .run(screen(&system, 2.0), Configuration::Multi(&linear), &control, &|| ())
+        .unwrap();
+    // Both DMs follow the same turbulence; the multi-WFS one adds the NCPA's focus, to the
+    // fraction gain / (1 - leak + gain) where the leaky integrator settles.
+    let settled = 0.3 * 0.3 / (1.0 - 0.999 + 0.3);
+    let added = multi.final_commands[FOCUS] - single.final_commands[FOCUS];
+    assert!(
+        (added - settled).abs() < 0.03,
+        "the lantern added {added} rad of focus for an NCPA of 0.3 rad"
+    );
+    let (s_single, s_multi) = (
+        lantern_loop::eventual_strehl(&single.strehl),
+        lantern_loop::eventual_strehl(&multi.strehl),
+    );
+    // Removing 0.3 rad of focus gains about exp(0.09) in Strehl.
+    assert!(s_multi > 1.05 * s_single, "Strehl multi {s_multi} vs single {s_single}");
+    assert_eq!(multi.lantern_frames, 200);
+    assert_eq!(single.lantern_frames, 0);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_run() {
+    let system = system();
+    let control = ControlSpec {
+        frames: 40,
+        ..ControlSpec::default()
+    };
+    let a = system
+        .run(screen(&system, 16.0), Configuration::Single, &control, &|| ())
+        .unwrap();
+    let b = system
+        .run(screen(&system, 16.0), Configuration::Single, &control, &|| ())
+        .unwrap();
+    assert_eq!(a.strehl, b.strehl);
+    assert!(a.strehl.iter().all(|s| (0.0..=1.0).contains(s)));
+    // The loop closes: the last frames beat the open-loop first one.
+    assert!(
+        lantern_loop::eventual_strehl(&a.strehl) > a.strehl[0],
+        "{:?}",
+        &a.strehl[..5]
+    );
+}
+
+#[test]
+fn a_reconstructor_of_another_lantern_is_refused() {
+    let system = system();
+    let other = ideal_lantern(PUPIL / 2);
+    let three_modes = LanternModel::new(
+        other.pupil_pixels(),
+        other.pupil_amplitude().to_vec(),
+        other.modes()[..3 * other.pupil_pixels().pow(2)].to_vec(),
+        other.to_basis().to_vec(),
+        other.propagation().to_vec(),
+        other.wavelength_m(),
+    )
+    .unwrap();
+    let linear = LinearReconstructor::calibrate(&three_modes, 0.01, Regularisation::Cutoff { fraction: 1e-3 }).unwrap();
+    let control = ControlSpec {
+        frames: 5,
+        ..ControlSpec::default()
+    };
+    let error = system
+        .run(screen(&system, 8.0), Configuration::Multi(&linear), &control, &|| ())
+        .unwrap_err()
+        .to_string();
+    assert!(error.contains("3 modes") && error.contains("9 modes"), "{error}");
+}

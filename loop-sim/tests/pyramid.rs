@@ -1,0 +1,145 @@
+//! The modulated pyramid against hcipy 0.7.1 (`tests/data/pyramid_hcipy.py`), conservation of
+//! light, and the linearity its reconstructor relies on.
+
+use lantern_loop::modal_dm::ModalDm;
+use lantern_loop::pupil::{Pupil, TelescopeSpec};
+use lantern_loop::pyramid::{ModulatedPyramid, PyramidSpec};
+use lantern_loop::pyramid_calibration::{PyramidCalibrationSpec, PyramidReconstructor};
+use num_complex::Complex64 as C64;
+
+fn pupil(pixels: usize) -> Pupil {
+    Pupil::new(TelescopeSpec {
+        pupil_pixels: pixels,
+        ..TelescopeSpec::default()
+    })
+    .unwrap()
+}
+
+fn tilted(pupil: &Pupil, delta_lambda_over_d: f64) -> Vec<C64> {
+    let n = pupil.pixels();
+    let d = pupil.spec.diameter_m;
+    let phase: Vec<f64> = (0..n * n)
+        .map(|i| 2.0 * std::f64::consts::PI * delta_lambda_over_d * pupil.grid.x(i % n) / d)
+        .collect();
+    let mut field = vec![C64::default(); n * n];
+    pupil.field_into(&phase, &mut field);
+    field
+}
+
+/// `(flux of the +x images - flux of the -x images) / total` of a detector image.
+fn x_signal(image: &[f64]) -> f64 {
+    let q = image.len() / 4;
+    let flux: Vec<f64> = image.chunks_exact(q).map(|c| c.iter().sum()).collect();
+    (flux[1] + flux[3] - flux[0] - flux[2]) / flux.iter().sum::<f64>()
+}
+
+#[test]
+fn tilt_response_matches_hcipy() {
+    let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/pyramid_hcipy.json")).unwrap();
+    let reference: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let deltas: Vec<f64> = serde_json::from_value(reference["tilt_lambda_over_d"].clone()).unwrap();
+    let sx: Vec<f64> = serde_json::from_value(reference["sx"].clone()).unwrap();
+    // hcipy's relay point-reflects the images (a +x tilt lights the images at x < 0); ours
+    // does not, so its signal is the negative of hcipy's. hcipy's fluxes are over its whole
+    // output plane; at q = 2 our four windows tile ours, so both count the same light (with
+    // q = 3 the light between the windows is not read and sx rises by up to 0.03 at the edges
+    // of the staircase, delta = 3 and 5). The steps of the 12-point staircase depend on how the
+    // focal plane is sampled against the modulation points (hcipy samples the apex, we sample
+    // half a pixel off it): agreement to 0.02 (0.005 away from the steps).
+    let pupil = pupil(120);
+    let spec = PyramidSpec {
+        focal_sampling: 2,
+        detector_binning: 1,
+        ..PyramidSpec::default()
+    };
+    let pyramid = ModulatedPyramid::new(&pupil, spec).unwrap();
+    for (&delta, &want) in deltas.iter().zip(&sx) {
+        let got = x_signal(&pyramid.detector_image(&tilted(&pupil, delta)));
+        assert!(
+            (got + want).abs() < 0.02,
+            "tilt {delta} lambda/D: sx {got} vs hcipy {}",
+            -want
+        );
+    }
+}
+
+#[test]
+fn four_adjacent_images_hold_all_the_light_and_share_it_equally_when_flat() {
+    let pupil = pupil(40);
+    let spec = PyramidSpec {
+        focal_sampling: 2,
+        detector_binning: 2,
+        ..PyramidSpec::default()
+    };
+    let pyramid = ModulatedPyramid::new(&pupil, spec).unwrap();
+    let power: f64 = pupil.amplitude.iter().map(|a| a * a).sum();
+    let flat: Vec<C64> = pupil.amplitude.iter().map(|&a| C64::new(a, 0.0)).collect();
+    for field in [flat, tilted(&pupil, 2.7)] {
+        let image = pyramid.detector_image(&field);
+        let total: f64 = image.iter().sum();
+        assert!((total / power - 1.0).abs() < 1e-5, "{total} vs {power}");
+    }
+    let image = pyramid.detector_image(&pupil.amplitude.iter().map(|&a| C64::new(a, 0.0)).collect::<Vec<_>>());
+    let q = image.len() / 4;
+    for quadrant in image.chunks_exact(q) {
+        let f = quadrant.iter().sum::<f64>() / power;
+        assert!((f - 0.25).abs() < 1e-5, "{f}");
+    }
+}
+
+#[test]
+fn reconstructor_recovers_small_mode_mixtures() {
+    let pupil = pupil(48);
+    let dm = ModalDm::new(&pupil, 30).unwrap();
+    let pyramid = ModulatedPyramid::new(&pupil, PyramidSpec::default()).unwrap();
+    let reconstructor =
+        PyramidReconstructor::calibrate(&pupil, &dm, &pyramid, PyramidCalibrationSpec::default(), &|| ()).unwrap();
+    let truth: Vec<f64> = (0..30).map(|k| 0.02 * ((k * 7 % 11) as f64 / 5.0 - 1.0)).collect();
+    let mut phase = vec![0.0; pupil.amplitude.len()];
+    dm.phase_into(&truth, &mut phase);
+    let mut field = vec![C64::default(); phase.len()];
+    pupil.field_into(&phase, &mut field);
+    let estimate = reconstructor.reconstruct(&pyramid.signal(&field));
+    let error: f64 = truth
+        .iter()
+        .zip(&estimate)
+        .map(|(t, e)| (t - e).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let norm: f64 = truth.iter().map(|t| t * t).sum::<f64>().sqrt();
+    // Second-order terms of a 0.1 rad RMS mixture: a few per cent.
+    assert!(error < 0.05 * norm, "error {error} of {norm}");
+    // And the response is linear: half the mixture, half the estimate (to second order).
+    let half: Vec<f64> = phase.iter().map(|p| 0.5 * p).collect();
+    pupil.field_into(&half, &mut field);
+    let estimate_half = reconstructor.reconstruct(&pyramid.signal(&field));
+    for (e, h) in estimate.iter().zip(&estimate_half) {
+        assert!((e - 2.0 * h).abs() < 0.05 * norm, "{e} vs 2 x {h}");
+    }
+}
+
+#[test]
+fn refuses_bad_parameters() {
+    let pupil = pupil(40);
+    for spec in [
+        PyramidSpec {
+            modulation_steps: 0,
+            ..PyramidSpec::default()
+        },
+        PyramidSpec {
+            detector_binning: 3,
+            ..PyramidSpec::default()
+        },
+        PyramidSpec {
+            focal_sampling: 1,
+            ..PyramidSpec::default()
+        },
+        PyramidSpec {
+            modulation_radius_lambda_over_d: f64::NAN,
+            ..PyramidSpec::default()
+        },
+    ] {
+        let message = ModulatedPyramid::new(&pupil, spec).unwrap_err().to_string();
+        assert!(message.contains("pyramid"), "{message}");
+    }
+}

@@ -1,0 +1,75 @@
+//! Stage 5: the closed loop (the paper's section 5) on its AO system: the pyramid alone and the
+//! pyramid with the ideal lantern and each reconstructor (the network trained by stage 3), for
+//! each D/r0, the same turbulence for every configuration.
+
+use lantern_calib::NeuralReconstructor;
+use lantern_loop::Scenario;
+use lantern_model::model_file::load_model;
+use serde_json::json;
+
+use super::{Context, Section};
+use crate::cli_error::CliError;
+use crate::commands::closed_loop::{CONFIGURATIONS, study, write_study};
+
+pub fn run(ctx: &Context) -> Result<Section, CliError> {
+    let mut scenario = Scenario::default();
+    scenario.control.frames = ctx.loop_frames;
+    scenario.turbulence.d_over_r0 = ctx.loop_dr0.clone();
+    scenario.validate()?;
+    let model = load_model(&ctx.file("lantern_model.npz"))?;
+    let network = NeuralReconstructor::load(&ctx.file("nn_ideal.npz"))?;
+    let configs: Vec<String> = CONFIGURATIONS.iter().map(|c| c.to_string()).collect();
+    let result = study(&scenario, model, Some(&network), &configs, ctx.seed)?;
+    let dir = ctx.file("loop");
+    write_study(&dir, &scenario, &configs, &result)?;
+    let mut table = format!(
+        "| D/r0 | {} |\n|---|{}\n",
+        configs.join(" | "),
+        "---|".repeat(configs.len())
+    );
+    let mut summary = serde_json::Map::new();
+    for &d in &scenario.turbulence.d_over_r0 {
+        let cells: Vec<String> = configs
+            .iter()
+            .map(|c| {
+                let s = result.eventual(c, d).unwrap_or(f64::NAN);
+                summary.insert(format!("D/r0={d}/{c}"), json!(s));
+                format!("{s:.3}")
+            })
+            .collect();
+        table += &format!("| {d} | {} |\n", cells.join(" | "));
+    }
+    let ms = result.stage_ms();
+    summary.insert("ms_per_frame".into(), json!(ms.total()));
+    let markdown = format!(
+        "{frames} frames at {rate} Hz per run; the lantern loop closes at frame {start}; a static {ncpa} rad focus NCPA \
+         that only the lantern sees; gain {gain}, leak {leak}, f_cutoff {cutoff} Hz. Eventual Strehl at the lantern's \
+         entrance (mean of the last 400 frames, or the last 40 % of shorter runs):\n\n{table}\n\
+         ![Strehl against time](loop/strehl_vs_time.png)\n\n![Eventual Strehl](loop/eventual_strehl.png)\n\n\
+         Per frame (all runs, in parallel on every core): {:.2} ms, of which pyramid {:.2}, DM {:.2}, \
+         reconstruction {:.2}, turbulence {:.2}, lantern {:.2}, Strehl {:.2}; the pyramid's interaction matrix \
+         ({} modes, {} signals) took {:.1} s. Files: `loop/strehl.csv`, `loop/summary.json`.\n",
+        ms.total(),
+        ms.pyramid,
+        ms.dm,
+        ms.reconstruction,
+        ms.turbulence,
+        ms.lantern,
+        ms.strehl,
+        scenario.dm.modes,
+        result.signals,
+        result.calibration_s,
+        frames = scenario.control.frames,
+        rate = scenario.control.loop_rate_hz,
+        start = scenario.control.lantern_start_frame,
+        ncpa = scenario.ncpa.rad.first().copied().unwrap_or(0.0),
+        gain = scenario.control.gain,
+        leak = scenario.control.leak,
+        cutoff = scenario.control.cutoff_hz,
+    );
+    Ok(Section {
+        title: "Closed loop".into(),
+        markdown,
+        summary: serde_json::Value::Object(summary),
+    })
+}
