@@ -450,6 +450,7 @@ fn extrusion_matrices(
     })?;
     // A^T = C_ZZ^-1 C_ZX.
     let a_t = llt.solve(&c_zx);
+    clear_upper_vector_state();
     let conditional = Mat::from_fn(size, size, |i, k| {
         let mut v = covariance.at(i.abs_diff(k), 0);
         for z in 0..s {
@@ -568,6 +569,10 @@ mod tests {
                     worst = worst.max((implied[dy * m + dx].re - table.at(dx, dy)).abs());
                 }
             }
+            eprintln!(
+                "{pixels} px: side {m}, largest covariance error {:.2e} D(1 px)",
+                worst / d1
+            );
             assert!(
                 worst < 1e-4 * d1,
                 "{pixels} px: covariance error {:.2e} D(1 px), side {m}",

@@ -1,10 +1,12 @@
 //! Von Karman phase statistics of one turbulent layer: phase in radians at the wavelength where
 //! the Fried parameter `r0` is given, outer scale `L0`, lengths in metres.
 //!
-//! Covariance (Assemat, Wilson & Gendron 2006, Opt. Express 14, 988, with the normalisation of the
-//! von Karman spectrum `0.0229 r0^-5/3 (f^2 + L0^-2)^-11/6` that hcipy uses):
-//! `C(r) = (L0/r0)^(5/3) Gamma(11/6) / (2^(5/6) pi^(8/3)) (24/5 Gamma(6/5))^(5/6) (2 pi r/L0)^(5/6) K_{5/6}(2 pi r/L0)`,
-//! structure function `D(r) = 2 (C(0) - C(r))`, which tends to `6.88 (r/r0)^(5/3)` for `r << L0`.
+//! Covariance (Assemat, Wilson & Gendron 2006, Opt. Express 14, 988), normalised as the von Karman
+//! spectrum `0.0229 r0^-5/3 (f^2 + L0^-2)^-11/6` and hcipy's `phase_covariance_von_karman`:
+//! `C(r) = (L0/r0)^(5/3) Gamma(11/6) / (2^(5/6) pi^(8/3)) (24/5 Gamma(6/5))^(5/6) x^(5/6) K_{5/6}(x)`,
+//! `x = 2 pi r / L0`; the structure function `D(r) = 2 (C(0) - C(r))` tends to `6.88 (r/r0)^(5/3)`
+//! for `r << L0`. (The factor is sometimes printed as `2^(1/6) Gamma(11/6) / pi^(8/3)`, twice this
+//! one, which would make `D` tend to twice the Kolmogorov law.)
 
 use std::f64::consts::PI;
 
@@ -92,25 +94,27 @@ pub fn bessel_k(nu: f64, x: f64) -> f64 {
 /// `exp(x) K_nu(x) = int_0^inf exp(-x (cosh t - 1)) cosh(nu t) dt`, by the trapezoid rule. The
 /// integrand is analytic in the strip `|Im t| < pi/2` and decays double-exponentially, so the
 /// error falls as `exp(-2 pi d / h)` (`d` up to `pi/2`) times the integrand's size in the strip,
-/// which grows as `exp(x (1 - cos d))`: a step `min(0.1, 0.5 / sqrt(x))` keeps it under rounding.
+/// which grows as `exp(x (1 - cos d))`: a step `min(0.2, 0.5 / sqrt(x))` keeps it under rounding.
 pub fn bessel_k_scaled(nu: f64, x: f64) -> f64 {
     assert!(
         x > 0.0 && x.is_finite(),
         "bessel_k: x = {x} must be positive and finite"
     );
-    let h = 0.1f64.min(0.5 / x.sqrt());
+    let h = 0.2f64.min(0.5 / x.sqrt());
+    let (step, step_nu) = (h.exp(), (nu * h).exp());
+    let (mut e, mut e_nu) = (1.0, 1.0);
     let mut sum = 0.5;
-    let mut k = 1usize;
     loop {
-        let t = k as f64 * h;
-        let (e, e_nu) = (t.exp(), (nu * t).exp());
-        let term = (-x * (0.5 * (e + 1.0 / e) - 1.0)).exp() * 0.5 * (e_nu + 1.0 / e_nu);
+        // e = exp(t), e_nu = exp(nu t) at t = k h (by products: the rounding drift stays ~1e-14).
+        e *= step;
+        e_nu *= step_nu;
+        let cosh_minus_one = 0.5 * (e + 1.0 / e) - 1.0;
+        let term = (-x * cosh_minus_one).exp() * 0.5 * (e_nu + 1.0 / e_nu);
         sum += term;
-        // The integrand decreases monotonically once the exponential wins; stop when negligible.
-        if term < 1e-18 * sum && x * t.sinh() > nu.abs() {
+        // The integrand decreases monotonically once x sinh t > nu; stop when negligible.
+        if term < 1e-18 * sum && x * 0.5 * (e - 1.0 / e) > nu.abs() {
             break;
         }
-        k += 1;
     }
     sum * h
 }

@@ -37,11 +37,11 @@ impl StructureEstimate {
 
     fn add(&mut self, phase: &[f64], n: usize) {
         for (k, &r) in self.seps.iter().enumerate() {
-            for y in 0..n {
-                for x in 0..n - r {
-                    self.sum_x[k] += (phase[y * n + x + r] - phase[y * n + x]).powi(2);
-                    self.sum_y[k] += (phase[x * n + y + r * n] - phase[x * n + y]).powi(2);
-                }
+            for row in phase.chunks_exact(n) {
+                self.sum_x[k] += row.iter().zip(&row[r..]).map(|(a, b)| (b - a).powi(2)).sum::<f64>();
+            }
+            for (row, shifted) in phase.chunks_exact(n).zip(phase[r * n..].chunks_exact(n)) {
+                self.sum_y[k] += row.iter().zip(shifted).map(|(a, b)| (b - a).powi(2)).sum::<f64>();
             }
             self.count_x[k] += (n * (n - r)) as f64;
             self.count_y[k] += (n * (n - r)) as f64;
