@@ -11,7 +11,7 @@ use crate::error::{Result, parameter_error};
 
 /// Telescope diameter, pupil sampling and the sensing wavelength (phases are radians there).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct TelescopeSpec {
     pub diameter_m: f64,
     pub pupil_pixels: usize,

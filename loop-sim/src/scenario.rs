@@ -167,7 +167,10 @@ impl Scenario {
             message,
         };
         let text = std::fs::read_to_string(path).map_err(|e| scenario_error(format!("cannot read: {e}")))?;
-        let mut scenario: Scenario = toml::from_str(&text).map_err(|e| scenario_error(e.to_string()))?;
+        let mut scenario: Scenario = toml::from_str(&text).map_err(|e| {
+            let line = e.span().map_or(0, |span| text[..span.start].matches('\n').count() + 1);
+            scenario_error(format!("line {line}: {}", e.message()))
+        })?;
         let folder = path.parent().unwrap_or(Path::new("."));
         for file in [&mut scenario.lantern.model, &mut scenario.lantern.network]
             .into_iter()
