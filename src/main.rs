@@ -6,6 +6,7 @@ mod commands;
 mod model_card;
 mod paper;
 mod plot;
+mod progress;
 
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -25,7 +25,7 @@ use lantern_model::Reconstructor;
 use num_complex::Complex64 as C64;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, parameter_error};
+use crate::error::{Result, parameter_error, require_positive};
 use crate::integrator::LeakyIntegrator;
 use crate::lantern_wfs::LanternWfs;
 use crate::modal_dm::ModalDm;
@@ -73,15 +73,8 @@ impl ControlSpec {
     /// Checks every parameter's range.
     pub fn validated(self) -> Result<Self> {
         let origin = "control";
-        let positive = |what: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
-                Ok(())
-            } else {
-                Err(parameter_error(origin, what, v, "a positive number"))
-            }
-        };
-        positive("loop_rate_hz", self.loop_rate_hz)?;
-        positive("cutoff_hz", self.cutoff_hz)?;
+        require_positive(origin, "loop_rate_hz", self.loop_rate_hz, "a positive number")?;
+        require_positive(origin, "cutoff_hz", self.cutoff_hz, "a positive number")?;
         if !(self.gain.is_finite() && self.gain > 0.0 && self.gain <= 1.0) {
             return Err(parameter_error(origin, "gain", self.gain, "in (0, 1]"));
         }
@@ -148,6 +141,31 @@ pub struct StageTimes {
 }
 
 impl StageTimes {
+    /// Adds another run's times, stage by stage.
+    pub fn add(&mut self, other: &StageTimes) {
+        self.turbulence += other.turbulence;
+        self.dm += other.dm;
+        self.pyramid += other.pyramid;
+        self.lantern += other.lantern;
+        self.reconstruction += other.reconstruction;
+        self.strehl += other.strehl;
+    }
+
+    /// Every stage multiplied by `k`.
+    pub fn scaled(mut self, k: f64) -> StageTimes {
+        for t in [
+            &mut self.turbulence,
+            &mut self.dm,
+            &mut self.pyramid,
+            &mut self.lantern,
+            &mut self.reconstruction,
+            &mut self.strehl,
+        ] {
+            *t *= k;
+        }
+        self
+    }
+
     /// Sum over stages.
     pub fn total(&self) -> f64 {
         self.turbulence + self.dm + self.pyramid + self.lantern + self.reconstruction + self.strehl
@@ -287,7 +305,7 @@ impl AoSystem {
                 if trusted {
                     run.lantern_frames += 1;
                 }
-                let h = high.step(&pyramid_sensed).to_vec();
+                let h = high.step(&pyramid_sensed);
                 let l = low.step(if trusted { &lantern_sensed } else { &pyramid_sensed });
                 let g = control.lantern_gain;
                 for (i, &j) in sensed.iter().enumerate() {

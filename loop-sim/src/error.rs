@@ -31,6 +31,15 @@ pub enum LoopError {
 /// Result alias of the closed-loop crate.
 pub type Result<T> = std::result::Result<T, LoopError>;
 
+/// Refuses `what = value` unless it is finite and positive (`expected` says what it should be).
+pub fn require_positive(origin: &str, what: &str, value: f64, expected: &str) -> Result<()> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(parameter_error(origin, what, value, expected))
+    }
+}
+
 /// A [`LoopError::Parameter`] for `what = value` outside `expected`.
 pub fn parameter_error(origin: &str, what: &str, value: impl std::fmt::Display, expected: &str) -> LoopError {
     LoopError::Parameter {

@@ -7,7 +7,7 @@ use lantern_model::aperture::circular_aperture;
 use num_complex::Complex64 as C64;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, parameter_error};
+use crate::error::{Result, parameter_error, require_positive};
 
 /// Telescope diameter, pupil sampling and the sensing wavelength (phases are radians there).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -44,22 +44,8 @@ impl Pupil {
     /// Samples the aperture of `spec`; refused for non-physical values.
     pub fn new(spec: TelescopeSpec) -> Result<Self> {
         let origin = "telescope";
-        if !(spec.diameter_m.is_finite() && spec.diameter_m > 0.0) {
-            return Err(parameter_error(
-                origin,
-                "diameter_m",
-                spec.diameter_m,
-                "a positive length",
-            ));
-        }
-        if !(spec.wavelength_m.is_finite() && spec.wavelength_m > 0.0) {
-            return Err(parameter_error(
-                origin,
-                "wavelength_m",
-                spec.wavelength_m,
-                "a positive length",
-            ));
-        }
+        require_positive(origin, "diameter_m", spec.diameter_m, "a positive length")?;
+        require_positive(origin, "wavelength_m", spec.wavelength_m, "a positive length")?;
         if spec.pupil_pixels < 8 {
             return Err(parameter_error(origin, "pupil_pixels", spec.pupil_pixels, "at least 8"));
         }

@@ -124,6 +124,8 @@ pub struct ModulatedPyramid {
     masks: Vec<(Vec<C32>, Vec<C32>)>,
     /// Output rows inside the pupil images, in detector order.
     image_rows: Vec<usize>,
+    /// `0..M`: every column, for the full transpose of the forward transform.
+    all_columns: Vec<usize>,
     /// Detector pixels across one pupil image.
     detector_pixels: usize,
     /// Flat detector indices `[4][d][d]` inside the pupil footprints.
@@ -224,6 +226,7 @@ impl ModulatedPyramid {
             half_pixel_tilt,
             masks,
             image_rows,
+            all_columns: (0..m).collect(),
             detector_pixels: d,
             valid,
             reference: Vec::new(),
@@ -315,8 +318,7 @@ impl ModulatedPyramid {
         }
         self.fft
             .process_with_scratch(&mut padded[c0 * m..(c0 + n) * m], &mut scratch.fft);
-        let all: Vec<usize> = (0..m).collect();
-        gather_columns(padded, m, &all, spectrum);
+        gather_columns(padded, m, &self.all_columns, spectrum);
         self.fft.process_with_scratch(spectrum, &mut scratch.fft);
     }
 

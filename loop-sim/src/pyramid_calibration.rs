@@ -8,7 +8,7 @@ use num_complex::Complex64 as C64;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, parameter_error};
+use crate::error::{Result, parameter_error, require_positive};
 use crate::modal_dm::ModalDm;
 use crate::pupil::Pupil;
 use crate::pyramid::ModulatedPyramid;
@@ -52,9 +52,7 @@ impl PyramidReconstructor {
         progress: &(dyn Fn() + Sync),
     ) -> Result<Self> {
         let a = spec.push_pull_rad;
-        if !(a.is_finite() && a > 0.0) {
-            return Err(parameter_error("pyramid calibration", "push_pull_rad", a, "> 0 rad"));
-        }
+        require_positive("pyramid calibration", "push_pull_rad", a, "> 0 rad")?;
         let rcond = spec.tikhonov_rcond;
         if !(rcond.is_finite() && rcond >= 0.0) {
             return Err(parameter_error("pyramid calibration", "tikhonov_rcond", rcond, ">= 0"));

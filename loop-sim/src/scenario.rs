@@ -8,7 +8,7 @@ use lantern_model::zernike::ZernikeBasis;
 use serde::{Deserialize, Serialize};
 
 use crate::closed_loop::ControlSpec;
-use crate::error::{LoopError, Result, parameter_error};
+use crate::error::{LoopError, Result, parameter_error, require_positive};
 use crate::pupil::{Pupil, TelescopeSpec};
 use crate::pyramid::PyramidSpec;
 use crate::pyramid_calibration::PyramidCalibrationSpec;
@@ -40,14 +40,7 @@ impl Default for TurbulenceSpec {
 impl TurbulenceSpec {
     /// The phase screen of one `D / r0` on the pupil.
     pub fn screen(&self, telescope: &TelescopeSpec, d_over_r0: f64) -> Result<ScreenSpec> {
-        if !(d_over_r0.is_finite() && d_over_r0 > 0.0) {
-            return Err(parameter_error(
-                "turbulence",
-                "d_over_r0",
-                d_over_r0,
-                "a positive number",
-            ));
-        }
+        require_positive("turbulence", "d_over_r0", d_over_r0, "a positive number")?;
         let direction = self.wind_direction_deg.to_radians();
         Ok(ScreenSpec {
             pixels: telescope.pupil_pixels,

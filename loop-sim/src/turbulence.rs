@@ -23,7 +23,7 @@ use rand_distr::{Distribution, StandardNormal};
 use rustfft::{Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, parameter_error};
+use crate::error::{Result, parameter_error, require_positive};
 use crate::von_karman::VonKarman;
 
 const ORIGIN: &str = "phase screen";
@@ -64,9 +64,7 @@ impl ScreenSpec {
             ("r0_m", self.r0_m),
             ("outer_scale_m", self.outer_scale_m),
         ] {
-            if !(value.is_finite() && value > 0.0) {
-                return Err(parameter_error(ORIGIN, what, value, "a positive finite length"));
-            }
+            require_positive(ORIGIN, what, value, "a positive finite length")?;
         }
         for (what, value) in [
             ("velocity_m_per_s[0]", self.velocity_m_per_s[0]),

@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use clap::Args;
-use indicatif::{ProgressBar, ProgressStyle};
 use lantern_calib::{NeuralReconstructor, stream_seed};
 use lantern_loop::lantern_wfs::LanternWfs;
 use lantern_loop::modal_dm::ModalDm;
@@ -25,6 +24,7 @@ use crate::commands::analyze::{Methods, with_reconstructors};
 use crate::commands::model::build_ideal;
 use crate::commands::nn::load_optional_network;
 use crate::plot::{LineAxes, Series, line_panels, line_plot};
+use crate::progress::progress_bar;
 
 /// Every configuration the loop knows, in the order it reports them.
 pub const CONFIGURATIONS: [&str; 5] = ["single", "linear", "nn", "gs", "gradient"];
@@ -83,33 +83,12 @@ impl LoopStudy {
     /// Mean time per frame and stage over every run, in milliseconds.
     pub fn stage_ms(&self) -> StageTimes {
         let frames: usize = self.runs.iter().map(|r| r.run.strehl.len()).sum();
-        let mut t = StageTimes::default();
+        let mut total = StageTimes::default();
         for r in &self.runs {
-            let s = &r.run.times;
-            t.turbulence += s.turbulence;
-            t.dm += s.dm;
-            t.pyramid += s.pyramid;
-            t.lantern += s.lantern;
-            t.reconstruction += s.reconstruction;
-            t.strehl += s.strehl;
+            total.add(&r.run.times);
         }
-        let k = 1e3 / frames.max(1) as f64;
-        StageTimes {
-            turbulence: t.turbulence * k,
-            dm: t.dm * k,
-            pyramid: t.pyramid * k,
-            lantern: t.lantern * k,
-            reconstruction: t.reconstruction * k,
-            strehl: t.strehl * k,
-        }
+        total.scaled(1e3 / frames.max(1) as f64)
     }
-}
-
-fn bar(name: &str, total: u64) -> ProgressBar {
-    let bar = ProgressBar::new(total);
-    let template = format!("{name} {{bar:30}} {{pos}}/{{len}} ({{elapsed}}, eta {{eta}})");
-    bar.set_style(ProgressStyle::with_template(&template).expect("a valid template"));
-    bar
 }
 
 /// The scenario's lantern model: a file, or the ideal lantern on the scenario's telescope.
@@ -154,7 +133,7 @@ pub fn study(
     let dm = ModalDm::new(&pupil, scenario.dm.modes)?;
     let pyramid = ModulatedPyramid::new(&pupil, scenario.pyramid)?;
     let started = Instant::now();
-    let calibration = bar("pyramid interaction matrix", dm.n_modes() as u64);
+    let calibration = progress_bar("pyramid interaction matrix", dm.n_modes() as u64);
     let pyramid_reconstructor =
         PyramidReconstructor::calibrate(&pupil, &dm, &pyramid, scenario.pyramid_calibration, &|| {
             calibration.inc(1)
@@ -172,8 +151,7 @@ pub fn study(
         seed,
         network,
     };
-    let model = system.lantern.model().clone();
-    with_reconstructors(&model, methods, |reconstructors| {
+    with_reconstructors(system.lantern.model(), methods, |reconstructors| {
         let pick =
             |name: &str| -> Option<&dyn Reconstructor> { reconstructors.iter().copied().find(|r| r.name() == name) };
         let jobs: Vec<(f64, &String)> = scenario
@@ -183,7 +161,7 @@ pub fn study(
             .flat_map(|&d| configs.iter().map(move |c| (d, c)))
             .collect();
         let frames = scenario.control.frames as u64;
-        let progress = bar("closed loop", frames * jobs.len() as u64);
+        let progress = progress_bar("closed loop", frames * jobs.len() as u64);
         let runs = jobs
             .par_iter()
             .map(|&(d_over_r0, name)| {

@@ -24,7 +24,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     }
     .validated()?;
     let (steps, dz) = run.steps();
-    let bar = ctx.progress("bpm", (steps * run.geometry.ports()) as u64);
+    let bar = crate::progress::progress_bar("bpm", (steps * run.geometry.ports()) as u64);
     let start = std::time::Instant::now();
     let ports = run.propagate_all(ctx.cache_dir.as_deref(), &|| bar.inc(1))?;
     let seconds = start.elapsed().as_secs_f64();

@@ -9,7 +9,6 @@ mod reconstruction_stage;
 
 use std::path::PathBuf;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use lantern_model::bpm::BpmSettings;
 
 use crate::cli_error::CliError;
@@ -37,14 +36,6 @@ pub struct Context {
 }
 
 impl Context {
-    /// A progress bar for a stage's inner loop.
-    pub fn progress(&self, name: &str, total: u64) -> ProgressBar {
-        let bar = ProgressBar::new(total);
-        let template = format!("{name} {{bar:30}} {{pos}}/{{len}} ({{elapsed}}, eta {{eta}})");
-        bar.set_style(ProgressStyle::with_template(&template).expect("a valid template"));
-        bar
-    }
-
     /// A path inside the output folder.
     pub fn file(&self, name: &str) -> PathBuf {
         self.out.join(name)
