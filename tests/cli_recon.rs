@@ -80,6 +80,37 @@ fn recon_recovers_what_eval_made() {
         error < 0.5 * truth.iter().map(|t| t * t).sum::<f64>(),
         "GS error {error}"
     );
+    // `--gs-acceleration none` is the library's plain iteration, with the given limits.
+    let plain = dir.join("gs_plain.npy");
+    let run = lantern(&[
+        "recon",
+        "--model",
+        model.to_str().unwrap(),
+        "--method",
+        "gs",
+        "--gs-acceleration",
+        "none",
+        "--gs-iterations",
+        "30",
+        "--intensities",
+        y.to_str().unwrap(),
+        "--out",
+        plain.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let got: Vec<f64> = NpyFile::new(std::fs::File::open(&plain).unwrap())
+        .unwrap()
+        .into_vec()
+        .unwrap();
+    use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsAcceleration, GsSettings};
+    let settings = GsSettings {
+        max_iterations: 30,
+        acceleration: GsAcceleration::None,
+        ..GsSettings::default()
+    };
+    let library = GerchbergSaxton::new(&lantern_model, settings, None).unwrap();
+    let expected = lantern_model::Reconstructor::reconstruct_batch(&library, &frames).unwrap();
+    assert_eq!(got, expected);
     let wrong = dir.join("wrong.npy");
     write_f64(&wrong, &[2, 18], &[0.01; 36]);
     assert_refused(

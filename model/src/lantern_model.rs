@@ -47,8 +47,8 @@ pub struct LanternModel {
 #[derive(Debug, Clone)]
 pub struct Workspace {
     phase: Vec<f64>,
-    pub(crate) cos: Vec<f64>,
-    pub(crate) sin: Vec<f64>,
+    cos: Vec<f64>,
+    sin: Vec<f64>,
     /// Port (or basis) amplitudes.
     amplitudes: Vec<C64>,
 }
@@ -230,6 +230,11 @@ impl LanternModel {
     /// `out[k] = sum_n conj(T_nk a_k) v_n` (`out` padded like the modes).
     pub fn adjoint_ports(&self, v: &[C64], out: &mut [C64]) {
         self.ports.adjoint(v, out);
+    }
+
+    /// Flat indices of the pupil pixels with non-zero amplitude, in the order of the modes'.
+    pub(crate) fn active(&self) -> &[usize] {
+        &self.active
     }
 
     /// Pupil pixels with non-zero amplitude.

@@ -2,8 +2,10 @@
 //! Strehl), step-index fibre LP modes, and the photonic-lantern forward model with exact
 //! derivatives.
 
+mod anderson;
 pub mod aperture;
 pub mod array_io;
+mod atan2;
 pub mod bpm;
 pub mod bpm_basis;
 pub mod dense;
@@ -13,6 +15,7 @@ pub mod fraunhofer;
 pub mod gerchberg_saxton;
 pub mod gradient_retrieval;
 pub mod grid;
+mod gs_kernels;
 pub mod ideal_lantern;
 pub mod injection;
 pub mod input_basis;

@@ -15,6 +15,7 @@ use lantern_model::model_file::load_model;
 
 use crate::cli_error::CliError;
 use crate::commands::nn::load_optional_network;
+use crate::commands::recon::GsArgs;
 use crate::model_card::ModelCard;
 use crate::plot::{LineAxes, Series, line_panels, line_plot};
 use lantern_model::zernike::noll_name;
@@ -39,6 +40,8 @@ pub struct MethodArgs {
     /// Network weights (.npz of `lantern nn train`): the network is studied too.
     #[arg(long)]
     pub net: Option<PathBuf>,
+    #[command(flatten)]
+    pub gs: GsArgs,
 }
 
 #[derive(Args)]
@@ -95,6 +98,8 @@ pub struct Methods<'a> {
     pub seed: u64,
     /// A trained network: studied too, and the gradient solver's warm start.
     pub network: Option<&'a NeuralReconstructor>,
+    /// Gerchberg-Saxton's settings.
+    pub gs: GsSettings,
 }
 
 /// Calls `f` with every reconstructor calibrated on `model`: linear, the network if given,
@@ -115,7 +120,7 @@ pub fn with_reconstructors<T>(
         None => &linear,
     };
     let gradient = GradientRetrieval::new(model, settings, Some(warm_start));
-    let gs = GerchbergSaxton::new(model, GsSettings::default(), None)?;
+    let gs = GerchbergSaxton::new(model, methods.gs, None)?;
     match methods.network {
         Some(network) => f(&[&linear, network, &gs, &gradient]),
         None => f(&[&linear, &gs, &gradient]),
@@ -252,6 +257,7 @@ pub fn linearity(
         starts: args.methods.starts,
         seed: args.methods.seed,
         network,
+        gs: args.methods.gs.settings(),
     };
     with_reconstructors(model, methods, |reconstructors| {
         for method in reconstructors {
@@ -320,6 +326,7 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         starts: args.methods.starts,
         seed: args.methods.seed,
         network: network.as_ref(),
+        gs: args.methods.gs.settings(),
     };
     let study = mixed_study(&model, args.samples, args.max_rms_rad, args.bins, methods)?;
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;

@@ -16,7 +16,7 @@ use lantern_calib::{
     LinearReconstructor, Method, ProbeSet, Regularisation, SolveOptions, TrainingSettings, characterize,
 };
 use lantern_model::Reconstructor;
-use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
+use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsAcceleration, GsSettings};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 
 #[derive(Args)]
@@ -55,7 +55,7 @@ fn median_us(samples: usize, mut f: impl FnMut()) -> f64 {
 }
 
 struct Row {
-    path: &'static str,
+    path: String,
     ours: f64,
     baseline_name: &'static str,
     baseline: f64,
@@ -71,6 +71,11 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
     let phase_retrieval = GradientRetrieval::new(model, GradientSettings::default(), Some(&linear));
     let gs = GerchbergSaxton::new(model, GsSettings::default(), None)?;
+    let plain = GsSettings {
+        acceleration: GsAcceleration::None,
+        ..GsSettings::default()
+    };
+    let gs_plain = GerchbergSaxton::new(model, plain, None)?;
     let network = match &args.net {
         Some(path) => load_network(path, model)?,
         None => {
@@ -168,51 +173,71 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         let gs_us = median_us(args.samples, || {
             black_box(gs.reconstruct_checked(black_box(next())));
         });
+        let gs_plain_us = median_us(args.samples, || {
+            black_box(gs_plain.reconstruct_checked(black_box(next())));
+        });
+        let zero = vec![0.0; m];
+        let mean_iterations = |solver: &GerchbergSaxton| {
+            frames
+                .chunks_exact(n)
+                .map(|frame| solver.solve_from(&zero, frame).iterations as f64)
+                .sum::<f64>()
+                / n_frames as f64
+        };
+        let (gs_iterations, gs_plain_iterations) = (mean_iterations(&gs), mean_iterations(&gs_plain));
         vec![
             Row {
-                path: "characterization solve, N = 19, Q = N^2 (lifted + refinement)",
+                path: "characterization solve, N = 19, Q = N^2 (lifted + refinement)".into(),
                 ours: characterization,
                 baseline_name: "the paper's solver alone",
                 baseline: paper_solver,
             },
             Row {
-                path: "Gerchberg-Saxton reconstruction (100 iterations)",
+                path: format!(
+                    "Gerchberg-Saxton reconstruction (Anderson, mean {gs_iterations:.1} iterations over {n_frames} frames)"
+                ),
                 ours: gs_us,
+                baseline_name: "the paper's plain iterations",
+                baseline: gs_plain_us,
+            },
+            Row {
+                path: format!("Gerchberg-Saxton iteration (plain, mean {gs_plain_iterations:.1} a frame)"),
+                ours: gs_plain_us / gs_plain_iterations,
                 baseline_name: "one intensities evaluation",
                 baseline: intensities,
             },
             Row {
-                path: "linear reconstruction",
+                path: "linear reconstruction".into(),
                 ours: linear_us,
                 baseline_name: "one intensities evaluation",
                 baseline: intensities,
             },
             Row {
-                path: "neural-network reconstruction",
+                path: "neural-network reconstruction".into(),
                 ours: nn_us,
                 baseline_name: "one intensities evaluation",
                 baseline: intensities,
             },
             Row {
-                path: "gradient reconstruction (mean over 64 test frames)",
+                path: "gradient reconstruction (mean over 64 test frames)".into(),
                 ours: gradient_us,
                 baseline_name: "one intensities evaluation",
                 baseline: intensities,
             },
             Row {
-                path: "intensities",
+                path: "intensities".into(),
                 ours: intensities,
                 baseline_name: "uncollapsed chain (MFT + basis overlaps)",
                 baseline: chain,
             },
             Row {
-                path: "jacobian (exact)",
+                path: "jacobian (exact)".into(),
                 ours: jacobian,
                 baseline_name: "central differences, 2M intensities",
                 baseline: finite_difference,
             },
             Row {
-                path: "misfit and its gradient",
+                path: "misfit and its gradient".into(),
                 ours: gradient,
                 baseline_name: "central differences, 2M misfits",
                 baseline: gradient_fd,

@@ -6,7 +6,7 @@ use clap::{Args, ValueEnum};
 use lantern_calib::{LinearReconstructor, Regularisation};
 use lantern_model::Reconstructor;
 use lantern_model::array_io::{Array, read_npy, write_npy};
-use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
+use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsAcceleration, GsSettings};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings, Weighting};
 use lantern_model::model_file::load_model;
 
@@ -24,6 +24,53 @@ pub enum Method {
     Gradient,
     /// Gerchberg-Saxton on the collapsed model.
     Gs,
+}
+
+/// How Gerchberg-Saxton iterates.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum GsAccelerationArg {
+    /// The paper's algorithm, plain iterations.
+    None,
+    /// Anderson acceleration towards the same fixed point, safeguarded by the step length.
+    Anderson,
+}
+
+/// Gerchberg-Saxton's options, shared by the commands that run it.
+#[derive(Args, Clone)]
+pub struct GsArgs {
+    /// Gerchberg-Saxton iterations, at most.
+    #[arg(long, default_value_t = GsSettings::default().max_iterations)]
+    pub gs_iterations: usize,
+    /// Gerchberg-Saxton stops when a step changes the coefficients by less than this (rad).
+    #[arg(long, default_value_t = GsSettings::default().tolerance_rad)]
+    pub gs_tolerance_rad: f64,
+    /// How Gerchberg-Saxton iterates (`none`: the paper's plain algorithm).
+    #[arg(long, value_enum, default_value_t = GsAccelerationArg::Anderson)]
+    pub gs_acceleration: GsAccelerationArg,
+}
+
+impl Default for GsArgs {
+    fn default() -> Self {
+        Self {
+            gs_iterations: GsSettings::default().max_iterations,
+            gs_tolerance_rad: GsSettings::default().tolerance_rad,
+            gs_acceleration: GsAccelerationArg::Anderson,
+        }
+    }
+}
+
+impl GsArgs {
+    /// The solver settings these options give.
+    pub fn settings(&self) -> GsSettings {
+        GsSettings {
+            max_iterations: self.gs_iterations,
+            tolerance_rad: self.gs_tolerance_rad,
+            acceleration: match self.gs_acceleration {
+                GsAccelerationArg::None => GsAcceleration::None,
+                GsAccelerationArg::Anderson => GsSettings::default().acceleration,
+            },
+        }
+    }
 }
 
 #[derive(Args)]
@@ -55,9 +102,8 @@ pub struct ReconArgs {
     /// Weight the misfit for photon noise (1 / intensity).
     #[arg(long)]
     pub photon_weighting: bool,
-    /// Gerchberg-Saxton iterations.
-    #[arg(long, default_value_t = GsSettings::default().max_iterations)]
-    pub gs_iterations: usize,
+    #[command(flatten)]
+    pub gs: GsArgs,
     /// Seed of the extra starts.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -97,11 +143,7 @@ pub fn run(args: &ReconArgs) -> Result<(), CliError> {
         None => &linear,
     };
     let gradient = GradientRetrieval::new(&model, settings, Some(warm_start));
-    let gs_settings = GsSettings {
-        max_iterations: args.gs_iterations,
-        ..GsSettings::default()
-    };
-    let gs = GerchbergSaxton::new(&model, gs_settings, None)?;
+    let gs = GerchbergSaxton::new(&model, args.gs.settings(), None)?;
     let reconstructor: &dyn Reconstructor = match args.method {
         Method::Linear => &linear,
         Method::Nn => network

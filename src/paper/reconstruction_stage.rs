@@ -2,6 +2,7 @@
 //! mode, rescaled to an RMS drawn from [0, 1] rad), for the ideal and the beam-propagated lantern.
 
 use lantern_calib::TrainingSettings;
+use lantern_model::gerchberg_saxton::GsSettings;
 use lantern_model::gradient_retrieval::GradientSettings;
 use lantern_model::model_file::load_model;
 use serde_json::json;
@@ -10,6 +11,7 @@ use super::{Context, Section};
 use crate::cli_error::CliError;
 use crate::commands::analyze::{LinearityArgs, MethodArgs, Methods, linearity, mixed_study, mode_names, plot_mixed};
 use crate::commands::nn::{TrainArgs, train};
+use crate::commands::recon::GsArgs;
 
 pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let mut rows = String::from("| lantern | method | residual RMS over [0, 1] rad input (rad) |\n|---|---|---|\n");
@@ -52,6 +54,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             starts: GradientSettings::default().extra_starts,
             seed: ctx.seed,
             network: Some(&trained.network),
+            gs: GsSettings::default(),
         };
         let study = mixed_study(&model, ctx.recon_samples, 1.0, 10, methods)?;
         plot_mixed(&ctx.file(png), &study)?;
@@ -71,6 +74,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
                 starts: GradientSettings::default().extra_starts,
                 seed: ctx.seed,
                 net: None,
+                gs: GsArgs::default(),
             },
         };
         linearity(
@@ -91,7 +95,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let markdown = format!(
         "{} random mixtures of the 9 modes, noise free. `linear`: push-pull interaction matrix \
          (0.01 rad), SVD pseudo-inverse; `nn`: the paper's network (N -> 2000 -> 100 -> 9, ReLU, Adam) \
-         trained on frames of the same draw and tested on a quarter as many others (the paper: 48,000 and 12,000); `gs`: Gerchberg-Saxton on the collapsed model (100 iterations, from flat); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
+         trained on frames of the same draw and tested on a quarter as many others (the paper: 48,000 and 12,000); `gs`: Gerchberg-Saxton on the collapsed model from flat, Anderson-accelerated to the plain iteration's fixed point (a step below 1e-10 rad, at most 100 iterations); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
          network's estimate and {} seeded extra starts (tried while the misfit is not yet zero), the best misfit kept.\n\n{rows}\nThe network on its own test set (the paper measured an RMSE of \
          9.19e-2 rad):\n\n{rows_nn}\n{figures}\
          Tables: `mixed_ideal.csv`, `mixed_bpm.csv` (residual RMS per bin of input RMS); linearity sweeps \
