@@ -14,6 +14,7 @@ use lantern_loop::pyramid::ModulatedPyramid;
 use lantern_loop::pyramid_calibration::PyramidReconstructor;
 use lantern_loop::turbulence::InfinitePhaseScreen;
 use lantern_loop::{AoSystem, Configuration, LoopRun, Scenario, StageTimes, eventual_strehl};
+use lantern_model::gerchberg_saxton::GsSettings;
 use lantern_model::model_file::load_model;
 use lantern_model::{Injection, LanternModel, Reconstructor};
 use rayon::prelude::*;
@@ -150,6 +151,7 @@ pub fn study(
         starts: 0,
         seed,
         network,
+        gs: GsSettings::default(),
     };
     with_reconstructors(system.lantern.model(), methods, |reconstructors| {
         let pick =
