@@ -71,6 +71,12 @@ enum Command {
         /// D/r0 values of the closed loop.
         #[arg(long, value_delimiter = ',', default_value = "8,16,32,64")]
         loop_dr0: Vec<f64>,
+        /// Iterations of the design search (default: the shipped study's).
+        #[arg(long)]
+        design_iterations: Option<u64>,
+        /// The design search's fast model: `coarse` (BPM at 2 um, the study's default) or `ideal`.
+        #[arg(long, value_parser = commands::design::parse_fast_fidelity)]
+        design_fast: Option<lantern_design::Fidelity>,
     },
     /// Modal coefficients from port intensities (linear, neural network, Gerchberg-Saxton or
     /// gradient phase retrieval).
@@ -97,6 +103,11 @@ enum Command {
     },
     /// The closed loop: a pyramid WFS and the lantern on one DM, every reconstructor, several D/r0.
     Loop(commands::closed_loop::LoopArgs),
+    /// Lantern design: search the geometry and injection for the best wavefront sensing.
+    Design {
+        #[command(subcommand)]
+        command: commands::design::DesignCommand,
+    },
     /// A lantern's input basis by beam propagation (each port's LP01 back to the entrance).
     Bpm(commands::bpm::BpmArgs),
     /// Time the hot paths on one core, each against a baseline measured in the same run.
@@ -119,6 +130,8 @@ fn run(cli: Cli) -> Result<(), CliError> {
             calib_study_ports,
             loop_frames,
             loop_dr0,
+            design_iterations,
+            design_fast,
         } => {
             let bpm = lantern_model::bpm::BpmSettings {
                 dx_um: bpm_dx_um,
@@ -141,10 +154,13 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 calib_study_ports,
                 loop_frames,
                 loop_dr0,
+                design_iterations,
+                design_fast,
             })
         }
         Command::Bpm(args) => commands::bpm::run(&args),
         Command::Loop(args) => commands::closed_loop::run(&args),
+        Command::Design { command } => commands::design::run(&command),
         Command::Calib { command } => commands::calib::run(command),
         Command::Ports { command } => commands::ports::run(command),
         Command::Recon(args) => commands::recon::run(&args),

@@ -264,6 +264,10 @@ fn paper_job_writes_its_report_and_figures() {
         "20",
         "--loop-dr0",
         "16",
+        "--design-iterations",
+        "1",
+        "--design-fast",
+        "ideal",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in [
@@ -291,9 +295,14 @@ fn paper_job_writes_its_report_and_figures() {
         "loop/summary.json",
         "loop/strehl_vs_time.png",
         "loop/eventual_strehl.png",
+        "design/best.toml",
+        "design/report.json",
+        "design/convergence.png",
+        "design/layouts.png",
     ] {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 100, "{f}");
     }
+    assert!(report.contains("## Lantern design") && report.contains("![convergence](design/convergence.png)"));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let lantern_stage = &summary["Lantern model"];
@@ -301,5 +310,7 @@ fn paper_job_writes_its_report_and_figures() {
     assert_eq!(lantern_stage["jacobian_singular_values"].as_array().unwrap().len(), 9);
     let strehl = summary["Closed loop"]["D/r0=16/single"].as_f64().unwrap();
     assert!(strehl > 0.0 && strehl <= 1.0, "{strehl}");
+    let design = &summary["Lantern design"];
+    assert!(design["best"]["full"]["crb_rad"].as_f64().unwrap() > 0.0, "{design}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -5,6 +5,7 @@ pub mod bench;
 pub mod bpm;
 pub mod calib;
 pub mod closed_loop;
+pub mod design;
 pub mod model;
 pub mod nn;
 pub mod ports;

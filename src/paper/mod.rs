@@ -3,6 +3,7 @@
 
 mod bpm_stage;
 mod characterization_stage;
+mod design_stage;
 mod lantern_stage;
 mod loop_stage;
 mod reconstruction_stage;
@@ -33,6 +34,10 @@ pub struct Context {
     pub loop_frames: usize,
     /// D/r0 values of the closed loop.
     pub loop_dr0: Vec<f64>,
+    /// Iterations of the design search (the shipped study's when not given).
+    pub design_iterations: Option<u64>,
+    /// The design search's fast model (the shipped study's when not given).
+    pub design_fast: Option<lantern_design::Fidelity>,
 }
 
 impl Context {
@@ -59,6 +64,7 @@ const STAGES: &[(&str, Stage)] = &[
     ("reconstruction", reconstruction_stage::run),
     ("characterization", characterization_stage::run),
     ("closed loop", loop_stage::run),
+    ("lantern design", design_stage::run),
 ];
 
 pub fn run(ctx: Context) -> Result<(), CliError> {

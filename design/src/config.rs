@@ -1,0 +1,106 @@
+//! A design study's configuration (TOML): the base design, its free parameters and bounds, the
+//! figures of merit, the objective's weights, the search, and the two fidelity levels. Every
+//! table defaults to the paper's lantern and a Nelder-Mead search on the coarse BPM.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::design_space::{DesignSpace, FreeParameter};
+use crate::error::{DesignError, Result};
+use crate::fidelity::Fidelity;
+use crate::figures_of_merit::MeritSettings;
+use crate::lantern_design::LanternDesign;
+use crate::objective::ObjectiveWeights;
+use crate::search::SearchSettings;
+
+/// The search and verification levels.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FidelityLevels {
+    pub fast: Fidelity,
+    pub full: Fidelity,
+}
+
+impl Default for FidelityLevels {
+    fn default() -> Self {
+        Self {
+            fast: Fidelity::coarse(),
+            full: Fidelity::full(),
+        }
+    }
+}
+
+/// A batch sweep: `samples` designs of a seeded Latin hypercube over the free parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SweepSettings {
+    pub samples: usize,
+    pub seed: u64,
+}
+
+impl Default for SweepSettings {
+    fn default() -> Self {
+        Self { samples: 32, seed: 1 }
+    }
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DesignConfig {
+    /// Pupil pixels across the telescope pupil of the lantern models.
+    pub pupil_pixels: usize,
+    pub design: LanternDesign,
+    pub free: Vec<FreeParameter>,
+    pub merit: MeritSettings,
+    pub objective: ObjectiveWeights,
+    pub search: SearchSettings,
+    pub fidelity: FidelityLevels,
+    pub sweep: SweepSettings,
+}
+
+impl Default for DesignConfig {
+    fn default() -> Self {
+        Self {
+            pupil_pixels: 60,
+            design: LanternDesign::default(),
+            free: Vec::new(),
+            merit: MeritSettings::default(),
+            objective: ObjectiveWeights::default(),
+            search: SearchSettings::default(),
+            fidelity: FidelityLevels::default(),
+            sweep: SweepSettings::default(),
+        }
+    }
+}
+
+impl DesignConfig {
+    /// Parses a configuration; errors name the line.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let config: Self = toml::from_str(text).map_err(|e| {
+            let line = e
+                .span()
+                .map_or(0, |span| text[..span.start.min(text.len())].matches('\n').count() + 1);
+            DesignError::config(origin, format!("line {line}: {}", e.message().trim()))
+        })?;
+        config.space(origin)?;
+        if config.pupil_pixels < 8 {
+            return Err(DesignError::config(origin, "pupil_pixels must be at least 8"));
+        }
+        config.merit.validated()?;
+        config.design.check_modes()?;
+        Ok(config)
+    }
+
+    /// Reads a configuration file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| DesignError::io(path, e))?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The design space it defines.
+    pub fn space(&self, origin: &str) -> Result<DesignSpace> {
+        DesignSpace::new(self.design.clone(), self.free.clone(), origin)
+    }
+}

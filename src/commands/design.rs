@@ -1,0 +1,514 @@
+//! `lantern design optimize | evaluate | sweep | merge`: lantern design search on the figures of
+//! merit of `lantern-design`, with its report, plots and batch shards.
+
+use std::path::{Path, PathBuf};
+
+use clap::{Args, Subcommand};
+use lantern_design::evaluation_log::{self, Evaluation, EvaluationLog};
+use lantern_design::figures_of_merit::quantum_limit_rad;
+use lantern_design::{
+    DesignConfig, DesignError, DesignStudy, Fidelity, FiguresOfMerit, LanternDesign, Shard, figures_of_merit,
+    latin_hypercube, merge_shards, optimise,
+};
+use lantern_model::Injection;
+use lantern_model::grid::Grid;
+use lantern_model::lantern_geometry::LanternGeometry;
+use lantern_model::model_file::save_model;
+use serde_json::json;
+
+use crate::cli_error::CliError;
+use crate::plot::{Image, LineAxes, Series, image_grid, line_plot};
+use crate::progress::progress_bar;
+
+#[derive(Subcommand)]
+pub enum DesignCommand {
+    /// Search the config's free parameters on the fast model, verify the paper's and the best
+    /// design on the full one; writes best.toml, best_design.toml, report.json, evaluations.csv,
+    /// figures and the two full-level lantern models into --out.
+    Optimize(OptimizeArgs),
+    /// Print the figures of merit of one geometry (a `lantern bpm` TOML).
+    Evaluate(EvaluateArgs),
+    /// Evaluate a seeded Latin hypercube of the config's free parameters, or one shard of it.
+    Sweep(SweepArgs),
+    /// Join the shards of a sweep into sweep.csv and report its best design.
+    Merge(MergeArgs),
+}
+
+#[derive(Args)]
+pub struct OptimizeArgs {
+    /// Design study (TOML), e.g. examples/design-19port.toml.
+    #[arg(long)]
+    pub config: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Replay the evaluations already in --out/evaluations.csv (an interrupted run goes on).
+    #[arg(long)]
+    pub resume: bool,
+    /// Override the config's iteration budget.
+    #[arg(long)]
+    pub iterations: Option<u64>,
+    /// Skip the full-fidelity verification (report.json holds null there).
+    #[arg(long)]
+    pub skip_full: bool,
+    /// Cache of beam-propagated ports for the full level (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
+    #[arg(long)]
+    pub cache_dir: Option<PathBuf>,
+    #[arg(long)]
+    pub no_cache: bool,
+}
+
+#[derive(Args)]
+pub struct EvaluateArgs {
+    /// Lantern geometry (TOML), e.g. examples/paper-19port.toml or a best.toml.
+    #[arg(long)]
+    pub geometry: PathBuf,
+    /// Injection f-number.
+    #[arg(long, default_value_t = 6.5)]
+    pub f_number: f64,
+    /// Sensed Zernike modes, Noll 2..=(modes + 1).
+    #[arg(long, default_value_t = 9)]
+    pub modes: usize,
+    /// `fast` or `full` (the config's levels, by default the coarse and the paper's BPM grid), or `ideal`.
+    #[arg(long, default_value = "fast")]
+    pub fidelity: String,
+    /// A design study whose merit settings and fidelity levels to use.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Also write the figures as JSON here.
+    #[arg(long)]
+    pub json: Option<PathBuf>,
+}
+
+#[derive(Args)]
+pub struct SweepArgs {
+    #[arg(long)]
+    pub config: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Part i of n (0 <= i < n): every n-th point from i; writes sweep-i-of-n.csv.
+    #[arg(long, default_value = "0/1")]
+    pub shard: Shard,
+}
+
+#[derive(Args)]
+pub struct MergeArgs {
+    #[arg(long)]
+    pub config: PathBuf,
+    /// The folder holding the shards' files.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Number of shards the sweep was split into.
+    #[arg(long)]
+    pub shards: usize,
+}
+
+/// `--design-fast`: `coarse` (the coarse BPM) or `ideal` (the ideal lantern, unitary seed 1).
+pub fn parse_fast_fidelity(s: &str) -> Result<Fidelity, String> {
+    match s {
+        "coarse" => Ok(Fidelity::coarse()),
+        "ideal" => Ok(Fidelity::Ideal { unitary_seed: 1 }),
+        _ => Err(format!("`{s}`: expected coarse or ideal")),
+    }
+}
+
+impl From<DesignError> for CliError {
+    fn from(e: DesignError) -> Self {
+        match e {
+            DesignError::Model(m) => CliError::Model(m),
+            other => CliError::Usage(other.to_string()),
+        }
+    }
+}
+
+pub fn run(command: &DesignCommand) -> Result<(), CliError> {
+    match command {
+        DesignCommand::Optimize(args) => {
+            let config = DesignConfig::load(&args.config)?;
+            let cache = if args.no_cache {
+                None
+            } else {
+                args.cache_dir
+                    .clone()
+                    .or_else(lantern_model::bpm_basis::default_cache_dir)
+            };
+            let report = optimize(
+                &config,
+                &args.out,
+                args.resume,
+                args.iterations,
+                !args.skip_full,
+                cache.as_deref(),
+            )?;
+            println!(
+                "wrote {} (CRB {} -> {} rad on the fast model, {} evaluations)",
+                args.out.join("report.json").display(),
+                report["paper"]["fast"]["crb_rad"],
+                report["best"]["fast"]["crb_rad"],
+                report["search"]["evaluations"]
+            );
+            Ok(())
+        }
+        DesignCommand::Evaluate(args) => evaluate(args),
+        DesignCommand::Sweep(args) => sweep(args),
+        DesignCommand::Merge(args) => merge(args),
+    }
+}
+
+/// The study of a config: its space, merit, weights, with the reference design's throughput on
+/// the fast level as the objective's floor. Returns the reference's evaluation too.
+fn study(config: &DesignConfig, origin: &str) -> Result<(DesignStudy, Evaluation), CliError> {
+    let mut study = DesignStudy {
+        space: config.space(origin)?,
+        merit: config.merit,
+        weights: config.objective,
+        pupil_pixels: config.pupil_pixels,
+        reference_throughput: 0.0,
+    };
+    let u0 = study.space.base_coordinates();
+    let reference = study.evaluate(&u0, &config.fidelity.fast, &|| {});
+    let Some(figures) = reference.figures else {
+        return Err(CliError::Usage(format!(
+            "{origin}: the base design cannot be evaluated: {}",
+            reference.status
+        )));
+    };
+    study.reference_throughput = figures.throughput;
+    let objective = study.weights.value(&figures, figures.throughput);
+    Ok((study, Evaluation { objective, ..reference }))
+}
+
+/// The figures of a design at the full level, with a progress bar over the BPM steps; its lantern
+/// model is saved to `model_path` (for `lantern loop --model`, `lantern recon`, ...).
+fn full_figures(
+    study: &DesignStudy,
+    design: &LanternDesign,
+    fidelity: &Fidelity,
+    cache: Option<&Path>,
+    model_path: &Path,
+) -> Result<FiguresOfMerit, CliError> {
+    let geometry = design.geometry()?;
+    let steps = fidelity
+        .basis_run(&geometry)?
+        .map_or(0, |run| run.steps().0 * run.geometry.ports());
+    let name = format!("full model, {}", model_path.display());
+    let bar = progress_bar(&name, steps as u64);
+    let model = fidelity.model(
+        &geometry,
+        design.injection(study.pupil_pixels)?,
+        &design.sensed_nolls,
+        cache,
+        &|| bar.inc(1),
+    );
+    bar.finish_and_clear();
+    let model = model?;
+    save_model(&model, model_path)?;
+    Ok(figures_of_merit(&model, &study.merit)?)
+}
+
+/// Figures and objective as JSON.
+fn figures_json(study: &DesignStudy, figures: &FiguresOfMerit) -> serde_json::Value {
+    let mut v = serde_json::to_value(figures).expect("figures serialise");
+    v["objective"] = json!(study.weights.value(figures, study.reference_throughput));
+    v
+}
+
+/// `lantern design optimize`; returns report.json's content. Also the paper job's stage.
+pub fn optimize(
+    config: &DesignConfig,
+    out: &Path,
+    resume: bool,
+    iterations: Option<u64>,
+    verify_full: bool,
+    cache: Option<&Path>,
+) -> Result<serde_json::Value, CliError> {
+    std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
+    let origin = "design config";
+    let (study, reference) = study(config, origin)?;
+    let mut search = config.search;
+    if let Some(n) = iterations {
+        search.iterations = n;
+    }
+    let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();
+    let log_path = out.join("evaluations.csv");
+    let log = EvaluationLog::create(&log_path, &names, resume)?;
+    let bar = progress_bar("design search", search.iterations);
+    let started = std::time::Instant::now();
+    let optimisation = optimise(&study, &config.fidelity.fast, &search, &log, &|e| {
+        bar.set_message(format!("objective {:.4}", e.objective));
+        bar.set_position(e.index as u64 + 1);
+        bar.set_length(bar.length().unwrap_or(0).max(e.index as u64 + 1));
+    })?;
+    bar.finish_and_clear();
+    let search_s = started.elapsed().as_secs_f64();
+    let best_design = optimisation.best.clone();
+    let best_fast = study.figures(&best_design, &config.fidelity.fast, None, &|| {})?;
+    let paper_fast = reference.figures.expect("the reference was evaluated");
+    let (paper_full, best_full) = if verify_full {
+        let paper = full_figures(
+            &study,
+            &config.design,
+            &config.fidelity.full,
+            cache,
+            &out.join("paper_full_model.npz"),
+        )?;
+        let best = full_figures(
+            &study,
+            &best_design,
+            &config.fidelity.full,
+            cache,
+            &out.join("best_full_model.npz"),
+        )?;
+        (Some(paper), Some(best))
+    } else {
+        (None, None)
+    };
+    let geometry = best_design.geometry()?;
+    let best_path = out.join("best.toml");
+    let header = format!(
+        "# Best design of `lantern design optimize` (objective {:.5}), at f/{} sensing Noll {:?}.\n\
+         # Beam-propagate it with `lantern bpm --geometry {}`.\n",
+        optimisation.result.best_value,
+        best_design.f_number,
+        best_design.sensed_nolls,
+        best_path.display()
+    );
+    write_text(&best_path, &(header + &geometry.to_toml()))?;
+    write_text(&out.join("best_design.toml"), &best_design.to_toml())?;
+    let evaluations = optimisation.evaluations;
+    plot_convergence(&out.join("convergence.png"), &evaluations, reference.objective)?;
+    plot_layouts(&out.join("layouts.png"), &config.design.geometry()?, &geometry)?;
+    let full_json = |f: Option<FiguresOfMerit>| f.map(|f| figures_json(&study, &f));
+    let best_parameters: serde_json::Map<String, serde_json::Value> = names
+        .iter()
+        .zip(study.space.values(&optimisation.result.best))
+        .map(|(n, v)| (n.clone(), json!(v)))
+        .collect();
+    let quantum_limit_rad = quantum_limit(&config.design, config.pupil_pixels, config.merit.photons)?;
+    let report = json!({
+        "quantum_limit_rad": quantum_limit_rad,
+        "paper": {"fast": figures_json(&study, &paper_fast), "full": full_json(paper_full)},
+        "best": {"fast": figures_json(&study, &best_fast), "full": full_json(best_full)},
+        "best_parameters": best_parameters,
+        "free": config.free,
+        "fidelity": {"fast": config.fidelity.fast.describe(), "full": config.fidelity.full.describe()},
+        "merit": config.merit,
+        "objective_weights": config.objective,
+        "search": {
+            "settings": search, "evaluations": evaluations.len(), "replayed": optimisation.replayed,
+            "iterations": optimisation.result.iterations, "seconds": search_s,
+            "seconds_per_evaluation": search_s / (evaluations.len() - optimisation.replayed).max(1) as f64,
+        },
+        "files": ["best.toml", "best_design.toml", "evaluations.csv", "convergence.png", "layouts.png",
+            "paper_full_model.npz", "best_full_model.npz"],
+    });
+    write_text(
+        &out.join("report.json"),
+        &serde_json::to_string_pretty(&report).expect("the report serialises"),
+    )?;
+    Ok(report)
+}
+
+/// The quantum limit of `design`'s pupil and sensed modes (no lantern can beat it).
+fn quantum_limit(design: &LanternDesign, pupil_pixels: usize, photons: f64) -> Result<f64, CliError> {
+    let model = Fidelity::Ideal { unitary_seed: 1 }.model(
+        &design.geometry()?,
+        design.injection(pupil_pixels)?,
+        &design.sensed_nolls,
+        None,
+        &|| {},
+    )?;
+    Ok(quantum_limit_rad(&model, photons))
+}
+
+fn write_text(path: &Path, text: &str) -> Result<(), CliError> {
+    std::fs::write(path, text).map_err(|e| CliError::io(path, e))
+}
+
+/// Objective of every evaluation and the best so far, against the paper's.
+fn plot_convergence(path: &Path, evaluations: &[Evaluation], paper: f64) -> Result<(), CliError> {
+    let mut best = f64::INFINITY;
+    let mut best_so_far = Vec::with_capacity(evaluations.len());
+    for e in evaluations {
+        best = best.min(e.objective);
+        best_so_far.push((e.index as f64, best));
+    }
+    let n = evaluations.len().max(1) as f64;
+    line_plot(
+        path,
+        &LineAxes {
+            title: "Design search: objective per evaluation",
+            x_label: "evaluation",
+            y_label: "objective",
+            log_y: false,
+        },
+        &[
+            Series {
+                name: "evaluated".into(),
+                points: evaluations
+                    .iter()
+                    .filter(|e| e.objective < lantern_design::objective::INFEASIBLE)
+                    .map(|e| (e.index as f64, e.objective))
+                    .collect(),
+            },
+            Series {
+                name: "best so far".into(),
+                points: best_so_far,
+            },
+            Series {
+                name: "paper's design".into(),
+                points: vec![(0.0, paper), (n - 1.0, paper)],
+            },
+        ],
+    )
+}
+
+/// The refractive-index maps of the paper's and the best design at the entrance and at the
+/// single-mode end.
+fn plot_layouts(path: &Path, paper: &LanternGeometry, best: &LanternGeometry) -> Result<(), CliError> {
+    let mut maps = Vec::new();
+    for (name, g) in [("paper", paper), ("best", best)] {
+        for (end, z) in [("entrance", 0.0), ("single-mode end", g.length_um)] {
+            let half = 1.15 * g.cladding_radius_um * g.scale_at(z);
+            let grid = Grid::cell_centred(200, 2.0 * half);
+            let mut n2 = vec![0.0; grid.len()];
+            g.index_squared(&grid, z, &mut n2);
+            let data: Vec<f64> = n2.iter().map(|v| v.sqrt() - g.jacket_index).collect();
+            maps.push((format!("{name}, {end}"), data, grid, half));
+        }
+    }
+    let images: Vec<Image> = maps
+        .iter()
+        .map(|(title, data, grid, half)| Image {
+            data,
+            nx: grid.nx,
+            ny: grid.ny,
+            extent: (-half, *half, -half, *half),
+            title: title.clone(),
+            log_decades: None,
+            circles: vec![],
+        })
+        .collect();
+    image_grid(path, "Index above the jacket (um axes)", &images, 2)
+}
+
+fn evaluate(args: &EvaluateArgs) -> Result<(), CliError> {
+    let geometry = LanternGeometry::load(&args.geometry)?;
+    let config = match &args.config {
+        Some(path) => DesignConfig::load(path)?,
+        None => DesignConfig::default(),
+    };
+    let fidelity = match args.fidelity.as_str() {
+        "fast" => config.fidelity.fast,
+        "full" => config.fidelity.full,
+        "ideal" => Fidelity::Ideal { unitary_seed: 1 },
+        other => {
+            return Err(CliError::Usage(format!(
+                "--fidelity {other}: expected fast, full or ideal"
+            )));
+        }
+    };
+    if args.modes == 0 {
+        return Err(CliError::Usage("--modes must be at least 1".into()));
+    }
+    let injection = Injection {
+        pupil_pixels: config.pupil_pixels,
+        f_number: args.f_number,
+        wavelength_m: geometry.wavelength_um * 1e-6,
+        ..Injection::default()
+    }
+    .validated()?;
+    let nolls: Vec<usize> = (2..2 + args.modes).collect();
+    let steps = fidelity
+        .basis_run(&geometry)?
+        .map_or(0, |r| r.steps().0 * r.geometry.ports());
+    let bar = progress_bar("bpm", steps as u64);
+    let model = fidelity.model(&geometry, injection, &nolls, None, &|| bar.inc(1))?;
+    bar.finish_and_clear();
+    let f = figures_of_merit(&model, &config.merit)?;
+    println!(
+        "design {} at f/{} on the {}",
+        args.geometry.display(),
+        args.f_number,
+        fidelity.describe()
+    );
+    println!(
+        "  Cramer-Rao bound at flat ({:.0e} photons): {:.4e} rad RMS over {} modes",
+        config.merit.photons, f.crb_rad, args.modes
+    );
+    println!("  Jacobian condition number: {:.3}", f.condition_number);
+    println!(
+        "  range: gradient-reconstructor residual {:.4e} rad RMS at {} rad input ({} mixtures)",
+        f.range_rms_rad, config.merit.range_input_rms_rad, config.merit.range_samples
+    );
+    println!("  throughput (flat PSF into the ports): {:.4}", f.throughput);
+    println!(
+        "  quantum limit of these modes at this photon count: {:.4e} rad RMS",
+        quantum_limit_rad(&model, config.merit.photons)
+    );
+    if let Some(path) = &args.json {
+        let v = json!({"geometry": args.geometry, "f_number": args.f_number, "modes": args.modes,
+            "fidelity": fidelity.describe(), "figures": f});
+        write_text(path, &serde_json::to_string_pretty(&v).expect("serialises"))?;
+    }
+    Ok(())
+}
+
+fn sweep(args: &SweepArgs) -> Result<(), CliError> {
+    let config = DesignConfig::load(&args.config)?;
+    let origin = args.config.display().to_string();
+    std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
+    let (study, _) = study(&config, &origin)?;
+    let points = latin_hypercube(config.sweep.samples, study.space.dimension(), config.sweep.seed);
+    let mine = args.shard.indices(points.len());
+    let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();
+    let path = args.shard.file(&args.out);
+    let log = EvaluationLog::create(&path, &names, false)?;
+    let bar = progress_bar("design sweep", mine.len() as u64);
+    for &i in &mine {
+        let mut e = study.evaluate(&points[i], &config.fidelity.fast, &|| {});
+        e.index = i;
+        log.record(e, false)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    println!(
+        "wrote {} ({} of the sweep's {} designs, shard {}/{})",
+        path.display(),
+        mine.len(),
+        points.len(),
+        args.shard.index,
+        args.shard.count
+    );
+    Ok(())
+}
+
+fn merge(args: &MergeArgs) -> Result<(), CliError> {
+    let config = DesignConfig::load(&args.config)?;
+    let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();
+    let rows = merge_shards(&args.out, args.shards, config.sweep.samples, &names)?;
+    let path = args.out.join("sweep.csv");
+    let mut text = evaluation_log::header(&names) + "\n";
+    for e in &rows {
+        text += &(evaluation_log::row(e) + "\n");
+    }
+    write_text(&path, &text)?;
+    let best = rows
+        .iter()
+        .min_by(|a, b| a.objective.total_cmp(&b.objective))
+        .expect("a sweep has points");
+    let values: Vec<String> = names
+        .iter()
+        .zip(&best.values)
+        .map(|(n, v)| format!("{n} = {v:.5}"))
+        .collect();
+    println!(
+        "wrote {} ({} designs from {} shards); best: point {} (objective {:.5}): {}",
+        path.display(),
+        rows.len(),
+        args.shards,
+        best.index,
+        best.objective,
+        values.join(", ")
+    );
+    Ok(())
+}

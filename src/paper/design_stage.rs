@@ -1,0 +1,84 @@
+//! Stage 6: lantern design (the paper's future work). The shipped study
+//! (`examples/design-19port.toml`) searched on its fast model from the paper's lantern, the
+//! paper's and the best design verified with the BPM on the paper's grid (the job's grid).
+
+use lantern_design::{DesignConfig, Fidelity};
+use serde_json::json;
+
+use super::{Context, Section};
+use crate::cli_error::CliError;
+use crate::commands::design::optimize;
+
+/// The study, as shipped in `examples/`.
+const STUDY: &str = include_str!("../../examples/design-19port.toml");
+
+pub fn run(ctx: &Context) -> Result<Section, CliError> {
+    let mut config = DesignConfig::from_toml(STUDY, "examples/design-19port.toml")?;
+    if let Some(fast) = ctx.design_fast {
+        config.fidelity.fast = fast;
+    }
+    config.fidelity.full = Fidelity::Bpm {
+        dx_um: ctx.bpm.dx_um,
+        dz_um: ctx.bpm.dz_um,
+        width_um: ctx.bpm.width_um,
+        pml_cells: ctx.bpm.pml_cells,
+    };
+    let dir = ctx.file("design");
+    let report = optimize(
+        &config,
+        &dir,
+        false,
+        ctx.design_iterations,
+        true,
+        ctx.cache_dir.as_deref(),
+    )?;
+    let cell = |design: &str, level: &str, key: &str| report[design][level][key].as_f64().unwrap_or(f64::NAN);
+    let mut table = String::from(
+        "| design, level | CRB (rad) | throughput | range residual (rad) | condition number | objective |\n|---|---|---|---|---|---|\n",
+    );
+    for design in ["paper", "best"] {
+        for level in ["fast", "full"] {
+            table += &format!(
+                "| {design}, {level} | {:.4e} | {:.4} | {:.3e} | {:.2} | {:.3} |\n",
+                cell(design, level, "crb_rad"),
+                cell(design, level, "throughput"),
+                cell(design, level, "range_rms_rad"),
+                cell(design, level, "condition_number"),
+                cell(design, level, "objective"),
+            );
+        }
+    }
+    let ratio = cell("paper", "full", "crb_rad") / cell("best", "full", "crb_rad");
+    let parameters: Vec<String> = report["best_parameters"]
+        .as_object()
+        .map(|m| m.iter().map(|(k, v)| format!("{k} = {v}")).collect())
+        .unwrap_or_default();
+    let markdown = format!(
+        "Search: {method:?}, {evaluations} evaluations on the fast model ({fast}), {seconds:.0} s; free: {free}. \
+         Figures at {photons:.0e} photons per frame; the quantum limit of the 9 modes is {quantum:.3e} rad.\n\n\
+         {table}\nBest design: {best}. CRB of the paper's lantern over the best one's on the full model: \
+         **{ratio:.2}x** (the target is 2x at equal or higher throughput).\n\n\
+         ![convergence](design/convergence.png)\n\n![layouts](design/layouts.png)\n\n\
+         Files: `design/best.toml` (for `lantern bpm`), `design/best_design.toml`, `design/report.json`, \
+         `design/evaluations.csv`.\n",
+        method = config.search.method,
+        evaluations = report["search"]["evaluations"],
+        fast = config.fidelity.fast.describe(),
+        seconds = report["search"]["seconds"].as_f64().unwrap_or(f64::NAN),
+        free = config
+            .free
+            .iter()
+            .map(|f| format!("{} in [{}, {}]", f.parameter, f.min, f.max))
+            .collect::<Vec<_>>()
+            .join(", "),
+        photons = config.merit.photons,
+        quantum = report["quantum_limit_rad"].as_f64().unwrap_or(f64::NAN),
+        best = parameters.join(", "),
+    );
+    Ok(Section {
+        title: "Lantern design".into(),
+        markdown,
+        summary: json!({"paper": report["paper"], "best": report["best"], "best_parameters": report["best_parameters"],
+            "crb_ratio_full": ratio, "evaluations": report["search"]["evaluations"]}),
+    })
+}

@@ -1,0 +1,194 @@
+//! End to end through the binary: `lantern design optimize` on the ideal-lantern levels (fast),
+//! its report and files, a resumed run that replays its log, `best.toml` taken by `lantern bpm`,
+//! `lantern design evaluate` reproducible, a sweep in shards merged, bad input refused in one line.
+
+mod common;
+
+use common::{assert_refused, lantern, scratch};
+
+/// A quick study: the paper's lantern, cladding radius and f-number free, on ideal lanterns.
+const STUDY: &str = r#"
+pupil_pixels = 24
+[[free]]
+parameter = "cladding_radius_um"
+min = 16.0
+max = 20.0
+[[free]]
+parameter = "f_number"
+min = 5.0
+max = 8.0
+[merit]
+range_samples = 4
+[search]
+method = "nelder-mead"
+iterations = 6
+[fidelity.fast]
+model = "ideal"
+unitary_seed = 1
+[fidelity.full]
+model = "ideal"
+unitary_seed = 2
+[sweep]
+samples = 5
+"#;
+
+fn json(path: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+#[test]
+fn optimize_reports_both_designs_at_both_levels_resumes_and_writes_a_geometry_bpm_takes() {
+    let dir = scratch("design-optimize");
+    let config = dir.join("study.toml");
+    std::fs::write(&config, STUDY).unwrap();
+    let out = dir.join("run");
+    let args = [
+        "design",
+        "optimize",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let run = lantern(&args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    for f in [
+        "best.toml",
+        "best_design.toml",
+        "evaluations.csv",
+        "convergence.png",
+        "layouts.png",
+    ] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+    let report = json(&out.join("report.json"));
+    for design in ["paper", "best"] {
+        for level in ["fast", "full"] {
+            for key in [
+                "crb_rad",
+                "throughput",
+                "range_rms_rad",
+                "condition_number",
+                "objective",
+            ] {
+                assert!(
+                    report[design][level][key].is_number(),
+                    "{design}.{level}.{key}: {report}"
+                );
+            }
+        }
+    }
+    let objective = |d: &str| report[d]["fast"]["objective"].as_f64().unwrap();
+    assert!(
+        objective("best") <= objective("paper"),
+        "the search never loses the start"
+    );
+    let evaluations = report["search"]["evaluations"].as_u64().unwrap();
+    let rows = std::fs::read_to_string(out.join("evaluations.csv"))
+        .unwrap()
+        .lines()
+        .count() as u64;
+    assert_eq!(rows, evaluations + 1, "one CSV row per evaluation, and the header");
+
+    // Resumed: every evaluation replayed from the log, the same answer.
+    let mut resumed_args = args.to_vec();
+    resumed_args.push("--resume");
+    let again = lantern(&resumed_args);
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    let resumed = json(&out.join("report.json"));
+    assert_eq!(resumed["search"]["replayed"], report["search"]["evaluations"]);
+    assert_eq!(resumed["best_parameters"], report["best_parameters"]);
+
+    // best.toml is a geometry `lantern bpm` takes as it is.
+    let basis = dir.join("best_basis.npz");
+    let bpm = lantern(&[
+        "bpm",
+        "--geometry",
+        out.join("best.toml").to_str().unwrap(),
+        "--out",
+        basis.to_str().unwrap(),
+        "--dx-um",
+        "4",
+        "--dz-um",
+        "2000",
+        "--width-um",
+        "400",
+        "--port",
+        "0",
+        "--no-cache",
+    ]);
+    assert!(bpm.status.success(), "{}", String::from_utf8_lossy(&bpm.stderr));
+    assert!(basis.exists());
+}
+
+#[test]
+fn evaluate_is_reproducible_and_sweep_shards_merge() {
+    let dir = scratch("design-sweep");
+    let config = dir.join("study.toml");
+    std::fs::write(&config, STUDY).unwrap();
+    let geometry = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/paper-19port.toml");
+    let eval = |name: &str| {
+        let path = dir.join(name);
+        let out = lantern(&[
+            "design",
+            "evaluate",
+            "--geometry",
+            geometry,
+            "--fidelity",
+            "fast",
+            "--config",
+            config.to_str().unwrap(),
+            "--json",
+            path.to_str().unwrap(),
+        ]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(String::from_utf8_lossy(&out.stdout).contains("Cramer-Rao bound"));
+        json(&path)
+    };
+    assert_eq!(eval("a.json"), eval("b.json"));
+
+    let c = config.to_str().unwrap();
+    let o = dir.to_str().unwrap();
+    for shard in ["0/2", "1/2"] {
+        let out = lantern(&["design", "sweep", "--config", c, "--out", o, "--shard", shard]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let merged = lantern(&["design", "merge", "--config", c, "--out", o, "--shards", "2"]);
+    assert!(merged.status.success(), "{}", String::from_utf8_lossy(&merged.stderr));
+    let table = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    assert_eq!(
+        table.lines().count(),
+        6,
+        "the header and the sweep's 5 designs:\n{table}"
+    );
+    assert_refused(
+        &lantern(&["design", "merge", "--config", c, "--out", o, "--shards", "3"]),
+        &["shard 0/3 is missing"],
+    );
+}
+
+#[test]
+fn bad_input_is_refused_in_one_line() {
+    let dir = scratch("design-bad");
+    let config = dir.join("bad.toml");
+    std::fs::write(&config, "[[free]]\nparameter = \"f_number\"\nmin = 7.0\nmax = 8.0\n").unwrap();
+    assert_refused(
+        &lantern(&[
+            "design",
+            "optimize",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            dir.to_str().unwrap(),
+        ]),
+        &["bad.toml", "f_number", "outside the bounds"],
+    );
+    let geometry = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/paper-19port.toml");
+    assert_refused(
+        &lantern(&["design", "evaluate", "--geometry", geometry, "--fidelity", "medium"]),
+        &["--fidelity medium"],
+    );
+    let out = lantern(&["design", "sweep", "--config", "x.toml", "--out", "y", "--shard", "2/2"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("0 <= i < n"));
+}
