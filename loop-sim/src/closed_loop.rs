@@ -264,6 +264,7 @@ impl AoSystem {
             times: StageTimes::default(),
         };
         let t = &mut run.times;
+        let mut photon_draws = self.lantern.noise_generator();
         for frame in 0..control.frames {
             let mut clock = Instant::now();
             if frame > 0 {
@@ -289,7 +290,7 @@ impl AoSystem {
             if let Configuration::Multi(reconstructor) = config
                 && frame >= control.lantern_start_frame
             {
-                let intensities = self.lantern.intensities(&field);
+                let intensities = self.lantern.measure(&field, photon_draws.as_mut());
                 lap(&mut t.lantern, &mut clock);
                 let lantern_dm = self.lantern.to_dm(&reconstructor.reconstruct(&intensities)?);
                 let pyramid_sensed: Vec<f64> = sensed.iter().map(|&j| error[j]).collect();

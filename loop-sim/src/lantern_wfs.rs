@@ -11,6 +11,9 @@ use lantern_model::dense::{Regularisation, regularised_pseudo_inverse};
 use lantern_model::zernike::ZernikeBasis;
 use lantern_model::{Grid, LanternModel};
 use num_complex::Complex64 as C64;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand_distr::{Distribution, Poisson};
 
 use crate::error::{LoopError, Result};
 use crate::modal_dm::{FIRST_NOLL, ModalDm};
@@ -30,6 +33,9 @@ pub struct LanternWfs {
     to_ports_active: Vec<C64>,
     /// `[K x M]`: DM commands of each of the model's modes.
     to_dm: Vec<f64>,
+    /// Photons per frame entering the lantern's focal plane and the seed of their draws; `None`:
+    /// noise-free intensities (the paper's loop).
+    photon_noise: Option<(f64, u64)>,
 }
 
 impl LanternWfs {
@@ -86,7 +92,39 @@ impl LanternWfs {
             active,
             to_ports_active,
             to_dm,
+            photon_noise: None,
         })
+    }
+
+    /// Port counts drawn from Poisson laws of mean `photons x intensity` each frame (from `seed`),
+    /// read back as fractions of `photons`.
+    pub fn with_photon_noise(mut self, photons: f64, seed: u64) -> Result<Self> {
+        crate::error::require_positive("lantern", "photons", photons, "photons per frame > 0")?;
+        self.photon_noise = Some((photons, seed));
+        Ok(self)
+    }
+
+    /// A fresh generator of the photon draws (the same stream for every run, so configurations
+    /// compare on the same noise); `None` when noise free.
+    pub fn noise_generator(&self) -> Option<StdRng> {
+        self.photon_noise.map(|(_, seed)| StdRng::seed_from_u64(seed))
+    }
+
+    /// Port intensities as measured: noise free, or photon counts over the photon number.
+    pub fn measure(&self, pupil_field: &[C64], generator: Option<&mut StdRng>) -> Vec<f64> {
+        let mut y = self.intensities(pupil_field);
+        if let (Some((photons, _)), Some(rng)) = (self.photon_noise, generator) {
+            for v in &mut y {
+                let mean = photons * v.max(0.0);
+                let count = if mean > 0.0 {
+                    Poisson::new(mean).map_or(0.0, |law| law.sample(rng))
+                } else {
+                    0.0
+                };
+                *v = count / photons;
+            }
+        }
+        y
     }
 
     /// The lantern model.

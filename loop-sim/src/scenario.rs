@@ -82,6 +82,9 @@ pub struct LanternSpec {
     pub seed: u64,
     /// Trained network weights for the `nn` configuration, relative to the scenario file.
     pub network: Option<PathBuf>,
+    /// Photons per frame entering the lantern's focal plane, Poisson noise on its ports; none:
+    /// noise free, as the paper.
+    pub photons: Option<f64>,
 }
 
 impl Default for LanternSpec {
@@ -91,6 +94,7 @@ impl Default for LanternSpec {
             pupil_pixels: 60,
             seed: 1,
             network: None,
+            photons: None,
         }
     }
 }
@@ -194,6 +198,9 @@ impl Scenario {
                 self.lantern.pupil_pixels,
                 &format!("a divisor of telescope.pupil_pixels = {}", self.telescope.pupil_pixels),
             ));
+        }
+        if let Some(photons) = self.lantern.photons {
+            require_positive("lantern", "photons", photons, "photons per frame > 0")?;
         }
         Ok(())
     }

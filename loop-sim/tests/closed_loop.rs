@@ -137,3 +137,43 @@ fn a_reconstructor_of_another_lantern_is_refused() {
         .to_string();
     assert!(error.contains("3 modes") && error.contains("9 modes"), "{error}");
 }
+
+#[test]
+fn photon_noise_on_the_lantern_is_poisson_about_the_noise_free_intensities() {
+    let telescope = TelescopeSpec {
+        pupil_pixels: PUPIL,
+        ..TelescopeSpec::default()
+    };
+    let pupil = Pupil::new(telescope).unwrap();
+    let dm = ModalDm::new(&pupil, 30).unwrap();
+    let clean = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm).unwrap();
+    let photons = 2e4;
+    let noisy = clean.clone().with_photon_noise(photons, 5).unwrap();
+    assert!(clean.clone().with_photon_noise(0.0, 5).is_err());
+    let field: Vec<num_complex::Complex64> = pupil.amplitude.iter().map(|&a| a.into()).collect();
+    let truth = clean.measure(&field, clean.noise_generator().as_mut());
+    assert_eq!(truth, clean.intensities(&field), "no noise unless asked");
+    let mut rng = noisy.noise_generator();
+    let draws = 4000;
+    let (mut mean, mut var) = (vec![0.0; truth.len()], vec![0.0; truth.len()]);
+    for _ in 0..draws {
+        let y = noisy.measure(&field, rng.as_mut());
+        for k in 0..y.len() {
+            mean[k] += y[k] / draws as f64;
+            var[k] += (y[k] - truth[k]).powi(2) / draws as f64;
+        }
+    }
+    for k in 0..truth.len() {
+        // Poisson: mean y, variance y / photons; 4000 draws know the variance to about 2.2 %.
+        let sigma = (truth[k] / photons).sqrt();
+        assert!(
+            (mean[k] - truth[k]).abs() < 5.0 * sigma / (draws as f64).sqrt(),
+            "port {k}"
+        );
+        assert!(
+            (var[k] / (sigma * sigma) - 1.0).abs() < 0.12,
+            "port {k}: {}",
+            var[k] / (sigma * sigma)
+        );
+    }
+}

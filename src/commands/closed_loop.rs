@@ -53,6 +53,9 @@ pub struct LoopArgs {
     /// Seed of the turbulence (one stream per D/r0) and of the gradient solver's starts.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Photons per frame into the lantern (Poisson noise on its ports; default: the scenario's, noise free).
+    #[arg(long)]
+    pub lantern_photons: Option<f64>,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -142,7 +145,10 @@ pub fn study(
     calibration.finish_and_clear();
     let calibration_s = started.elapsed().as_secs_f64();
     let signals = pyramid.n_signals();
-    let lantern = LanternWfs::new(model, &pupil, &dm)?;
+    let mut lantern = LanternWfs::new(model, &pupil, &dm)?;
+    if let Some(photons) = scenario.lantern.photons {
+        lantern = lantern.with_photon_noise(photons, stream_seed(seed, "lantern photons"))?;
+    }
     let ncpa = scenario.ncpa.phase(&pupil)?;
     let system = AoSystem::new(pupil, dm, pyramid, pyramid_reconstructor, lantern, ncpa)?;
     // In the loop the lantern also sees the pyramid's high-order residual, which no sensed-mode
@@ -302,6 +308,9 @@ pub fn scenario_with(args: &LoopArgs) -> Result<Scenario, CliError> {
     let mut scenario = Scenario::load(&args.config)?;
     if let Some(d) = &args.dr0 {
         scenario.turbulence.d_over_r0 = d.clone();
+    }
+    if let Some(p) = args.lantern_photons {
+        scenario.lantern.photons = Some(p);
     }
     if let Some(f) = args.frames {
         scenario.control.frames = f;
