@@ -77,6 +77,11 @@ pub struct EvaluateArgs {
     /// Also write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
+    /// Cache of beam-propagated ports (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
+    #[arg(long)]
+    pub cache_dir: Option<PathBuf>,
+    #[arg(long)]
+    pub no_cache: bool,
 }
 
 #[derive(Args)]
@@ -124,13 +129,7 @@ pub fn run(command: &DesignCommand) -> Result<(), CliError> {
     match command {
         DesignCommand::Optimize(args) => {
             let config = DesignConfig::load(&args.config)?;
-            let cache = if args.no_cache {
-                None
-            } else {
-                args.cache_dir
-                    .clone()
-                    .or_else(lantern_model::bpm_basis::default_cache_dir)
-            };
+            let cache = cache_dir(&args.cache_dir, args.no_cache);
             let report = optimize(
                 &config,
                 &args.out,
@@ -151,6 +150,15 @@ pub fn run(command: &DesignCommand) -> Result<(), CliError> {
         DesignCommand::Evaluate(args) => evaluate(args),
         DesignCommand::Sweep(args) => sweep(args),
         DesignCommand::Merge(args) => merge(args),
+    }
+}
+
+/// The port cache: `--cache-dir`, else the default one, none with `--no-cache`.
+fn cache_dir(given: &Option<PathBuf>, no_cache: bool) -> Option<PathBuf> {
+    if no_cache {
+        None
+    } else {
+        given.clone().or_else(lantern_model::bpm_basis::default_cache_dir)
     }
 }
 
@@ -422,7 +430,8 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), CliError> {
         .basis_run(&geometry)?
         .map_or(0, |r| r.steps().0 * r.geometry.ports());
     let bar = progress_bar("bpm", steps as u64);
-    let model = fidelity.model(&geometry, injection, &nolls, None, &|| bar.inc(1))?;
+    let cache = cache_dir(&args.cache_dir, args.no_cache);
+    let model = fidelity.model(&geometry, injection, &nolls, cache.as_deref(), &|| bar.inc(1))?;
     bar.finish_and_clear();
     let f = figures_of_merit(&model, &config.merit)?;
     println!(
