@@ -54,6 +54,20 @@ impl Default for SearchSettings {
     }
 }
 
+impl SearchSettings {
+    /// About how many evaluations the search makes over `k` parameters (for progress bars):
+    /// Nelder-Mead's simplex and about two a step, the swarm's particles each iteration,
+    /// L-BFGS's differences and a few line-search points a step.
+    pub fn expected_evaluations(&self, k: usize) -> u64 {
+        let k = k as u64;
+        match self.method {
+            Method::NelderMead => k + 1 + 2 * self.iterations,
+            Method::ParticleSwarm => self.particles as u64 * (self.iterations + 1),
+            Method::Lbfgs => (k + 3) * self.iterations,
+        }
+    }
+}
+
 /// Strength of the wall outside the box.
 const WALL: f64 = 1e3;
 

@@ -239,7 +239,7 @@ pub fn optimize(
     let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();
     let log_path = out.join("evaluations.csv");
     let log = EvaluationLog::create(&log_path, &names, resume)?;
-    let bar = progress_bar("design search", search.iterations);
+    let bar = progress_bar("design search (evaluations)", search.expected_evaluations(names.len()));
     let started = std::time::Instant::now();
     let optimisation = optimise(&study, &config.fidelity.fast, &search, &log, &|e| {
         bar.set_message(format!("objective {:.4}", e.objective));
