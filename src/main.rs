@@ -77,6 +77,9 @@ enum Command {
         /// The design search's fast model: `coarse` (BPM at 2 um, the study's default) or `ideal`.
         #[arg(long, value_parser = commands::design::parse_fast_fidelity)]
         design_fast: Option<lantern_design::Fidelity>,
+        /// Iterations of the design refinement on the fine grid (default: the shipped study's; 0: none).
+        #[arg(long)]
+        design_refine_iterations: Option<u64>,
     },
     /// Modal coefficients from port intensities (linear, neural network, Gerchberg-Saxton or
     /// gradient phase retrieval).
@@ -132,6 +135,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             loop_dr0,
             design_iterations,
             design_fast,
+            design_refine_iterations,
         } => {
             let bpm = lantern_model::bpm::BpmSettings {
                 dx_um: bpm_dx_um,
@@ -156,6 +160,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 loop_dr0,
                 design_iterations,
                 design_fast,
+                design_refine_iterations,
             })
         }
         Command::Bpm(args) => commands::bpm::run(&args),

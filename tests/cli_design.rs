@@ -22,9 +22,14 @@ range_samples = 4
 [search]
 method = "nelder-mead"
 iterations = 6
+[refine]
+iterations = 2
 [fidelity.fast]
 model = "ideal"
 unitary_seed = 1
+[fidelity.refine]
+model = "ideal"
+unitary_seed = 3
 [fidelity.full]
 model = "ideal"
 unitary_seed = 2
@@ -63,7 +68,7 @@ fn optimize_reports_both_designs_at_both_levels_resumes_and_writes_a_geometry_bp
     }
     let report = json(&out.join("report.json"));
     for design in ["paper", "best"] {
-        for level in ["fast", "full"] {
+        for level in ["fast", "refine", "full"] {
             for key in [
                 "crb_rad",
                 "throughput",
@@ -97,6 +102,10 @@ fn optimize_reports_both_designs_at_both_levels_resumes_and_writes_a_geometry_bp
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
     let resumed = json(&out.join("report.json"));
     assert_eq!(resumed["search"]["replayed"], report["search"]["evaluations"]);
+    assert_eq!(
+        resumed["refine"]["stats"]["replayed"],
+        report["refine"]["stats"]["evaluations"]
+    );
     assert_eq!(resumed["best_parameters"], report["best_parameters"]);
 
     // best.toml is a geometry `lantern bpm` takes as it is.

@@ -268,6 +268,8 @@ fn paper_job_writes_its_report_and_figures() {
         "1",
         "--design-fast",
         "ideal",
+        "--design-refine-iterations",
+        "0",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in [

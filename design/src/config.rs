@@ -12,13 +12,15 @@ use crate::fidelity::Fidelity;
 use crate::figures_of_merit::MeritSettings;
 use crate::lantern_design::LanternDesign;
 use crate::objective::ObjectiveWeights;
-use crate::search::SearchSettings;
+use crate::search::{Method, SearchSettings};
 
-/// The search and verification levels.
+/// The search, refinement and verification levels.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct FidelityLevels {
     pub fast: Fidelity,
+    /// Where `[refine]` polishes the fast winner (none: no refinement).
+    pub refine: Option<Fidelity>,
     pub full: Fidelity,
 }
 
@@ -26,7 +28,39 @@ impl Default for FidelityLevels {
     fn default() -> Self {
         Self {
             fast: Fidelity::coarse(),
+            refine: None,
             full: Fidelity::full(),
+        }
+    }
+}
+
+/// A second, local search from the fast winner on `[fidelity.refine]`: Nelder-Mead with a
+/// simplex of `step` (a fraction of each range), `iterations` steps (0: none).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RefineSettings {
+    pub iterations: u64,
+    pub step: f64,
+}
+
+impl Default for RefineSettings {
+    fn default() -> Self {
+        Self {
+            iterations: 0,
+            step: 0.01,
+        }
+    }
+}
+
+impl RefineSettings {
+    /// The refinement as a search.
+    pub fn search(&self, seed: u64) -> SearchSettings {
+        SearchSettings {
+            method: Method::NelderMead,
+            iterations: self.iterations,
+            seed,
+            step: self.step,
+            ..SearchSettings::default()
         }
     }
 }
@@ -56,6 +90,7 @@ pub struct DesignConfig {
     pub merit: MeritSettings,
     pub objective: ObjectiveWeights,
     pub search: SearchSettings,
+    pub refine: RefineSettings,
     pub fidelity: FidelityLevels,
     pub sweep: SweepSettings,
 }
@@ -69,6 +104,7 @@ impl Default for DesignConfig {
             merit: MeritSettings::default(),
             objective: ObjectiveWeights::default(),
             search: SearchSettings::default(),
+            refine: RefineSettings::default(),
             fidelity: FidelityLevels::default(),
             sweep: SweepSettings::default(),
         }

@@ -81,11 +81,13 @@ pub struct Optimisation {
     pub replayed: usize,
 }
 
-/// Minimises the study's objective at the `fast` level from the base design, logging every
-/// evaluation to `log` (and replaying what an earlier run logged); `on_evaluation` sees each.
+/// Minimises the study's objective at the `fidelity` level from normalised coordinates `start`
+/// (the base design's for a first search, a winner's for a refinement), logging every evaluation
+/// to `log` (and replaying what an earlier run logged); `on_evaluation` sees each.
 pub fn optimise(
     study: &DesignStudy,
-    fast: &Fidelity,
+    fidelity: &Fidelity,
+    start: &[f64],
     search: &SearchSettings,
     log: &EvaluationLog,
     on_evaluation: &(dyn Fn(&Evaluation) + Sync),
@@ -98,7 +100,7 @@ pub fn optimise(
                 *replayed.lock().expect("not poisoned") += 1;
                 e.clone()
             }
-            None => study.evaluate(u, fast, &|| {}),
+            None => study.evaluate(u, fidelity, &|| {}),
         };
         let value = e.objective;
         match log.record(e, true) {
@@ -109,7 +111,7 @@ pub fn optimise(
         }
         value
     };
-    let result = minimise(&objective, &study.space.base_coordinates(), search)?;
+    let result = minimise(&objective, start, search)?;
     if let Some(err) = failure.into_inner().expect("not poisoned") {
         return Err(err);
     }

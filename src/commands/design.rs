@@ -7,8 +7,8 @@ use clap::{Args, Subcommand};
 use lantern_design::evaluation_log::{self, Evaluation, EvaluationLog};
 use lantern_design::figures_of_merit::quantum_limit_rad;
 use lantern_design::{
-    DesignConfig, DesignError, DesignStudy, Fidelity, FiguresOfMerit, LanternDesign, Shard, figures_of_merit,
-    latin_hypercube, merge_shards, optimise,
+    DesignConfig, DesignError, DesignStudy, Fidelity, FiguresOfMerit, LanternDesign, Optimisation, SearchSettings,
+    Shard, figures_of_merit, latin_hypercube, merge_shards, optimise,
 };
 use lantern_model::Injection;
 use lantern_model::grid::Grid;
@@ -162,9 +162,9 @@ fn cache_dir(given: &Option<PathBuf>, no_cache: bool) -> Option<PathBuf> {
     }
 }
 
-/// The study of a config: its space, merit, weights, with the reference design's throughput on
-/// the fast level as the objective's floor. Returns the reference's evaluation too.
-fn study(config: &DesignConfig, origin: &str) -> Result<(DesignStudy, Evaluation), CliError> {
+/// The study of a config at `fidelity`: its space, merit, weights, with the reference design's
+/// throughput on that level as the objective's floor. Returns the reference's evaluation too.
+fn study(config: &DesignConfig, fidelity: &Fidelity, origin: &str) -> Result<(DesignStudy, Evaluation), CliError> {
     let mut study = DesignStudy {
         space: config.space(origin)?,
         merit: config.merit,
@@ -173,7 +173,7 @@ fn study(config: &DesignConfig, origin: &str) -> Result<(DesignStudy, Evaluation
         reference_throughput: 0.0,
     };
     let u0 = study.space.base_coordinates();
-    let reference = study.evaluate(&u0, &config.fidelity.fast, &|| {});
+    let reference = study.evaluate(&u0, fidelity, &|| {});
     let Some(figures) = reference.figures else {
         return Err(CliError::Usage(format!(
             "{origin}: the base design cannot be evaluated: {}",
@@ -231,36 +231,59 @@ pub fn optimize(
 ) -> Result<serde_json::Value, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
     let origin = "design config";
-    let (study, reference) = study(config, origin)?;
+    let (study_fast, reference) = study(config, &config.fidelity.fast, origin)?;
     let mut search = config.search;
     if let Some(n) = iterations {
         search.iterations = n;
     }
     let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();
-    let log_path = out.join("evaluations.csv");
-    let log = EvaluationLog::create(&log_path, &names, resume)?;
-    let bar = progress_bar("design search (evaluations)", search.expected_evaluations(names.len()));
-    let started = std::time::Instant::now();
-    let optimisation = optimise(&study, &config.fidelity.fast, &search, &log, &|e| {
-        bar.set_message(format!("objective {:.4}", e.objective));
-        bar.set_position(e.index as u64 + 1);
-        bar.set_length(bar.length().unwrap_or(0).max(e.index as u64 + 1));
-    })?;
-    bar.finish_and_clear();
-    let search_s = started.elapsed().as_secs_f64();
+    let u0 = study_fast.space.base_coordinates();
+    let stage = SearchStage {
+        study: &study_fast,
+        fidelity: &config.fidelity.fast,
+        name: "search",
+    };
+    let first = stage.run(&u0, &search, &out.join("evaluations.csv"), &names, resume)?;
+    plot_convergence(&out.join("convergence.png"), &first.0.evaluations, reference.objective)?;
+    // The refinement: a local search from the fast winner on the refine level.
+    let refined = match config.fidelity.refine {
+        Some(level) if config.refine.iterations > 0 => {
+            let (study_refine, reference_refine) = study(config, &level, origin)?;
+            let stage = SearchStage {
+                study: &study_refine,
+                fidelity: &level,
+                name: "refinement",
+            };
+            let settings = config.refine.search(search.seed);
+            let path = out.join("evaluations_refine.csv");
+            let run = stage.run(&first.0.result.best, &settings, &path, &names, resume)?;
+            plot_convergence(
+                &out.join("convergence_refine.png"),
+                &run.0.evaluations,
+                reference_refine.objective,
+            )?;
+            Some((study_refine, reference_refine, level, run))
+        }
+        _ => None,
+    };
+    let optimisation = match &refined {
+        Some((_, _, _, (run, _))) => run.clone(),
+        None => first.0.clone(),
+    };
+    let study = &study_fast;
     let best_design = optimisation.best.clone();
     let best_fast = study.figures(&best_design, &config.fidelity.fast, None, &|| {})?;
     let paper_fast = reference.figures.expect("the reference was evaluated");
     let (paper_full, best_full) = if verify_full {
         let paper = full_figures(
-            &study,
+            study,
             &config.design,
             &config.fidelity.full,
             cache,
             &out.join("paper_full_model.npz"),
         )?;
         let best = full_figures(
-            &study,
+            study,
             &best_design,
             &config.fidelity.full,
             cache,
@@ -282,10 +305,20 @@ pub fn optimize(
     );
     write_text(&best_path, &(header + &geometry.to_toml()))?;
     write_text(&out.join("best_design.toml"), &best_design.to_toml())?;
-    let evaluations = optimisation.evaluations;
-    plot_convergence(&out.join("convergence.png"), &evaluations, reference.objective)?;
     plot_layouts(&out.join("layouts.png"), &config.design.geometry()?, &geometry)?;
-    let full_json = |f: Option<FiguresOfMerit>| f.map(|f| figures_json(&study, &f));
+    let full_json = |f: Option<FiguresOfMerit>| f.map(|f| figures_json(study, &f));
+    let refine_json = match &refined {
+        Some((study_refine, reference_refine, level, run)) => {
+            let best = study_refine.figures(&best_design, level, None, &|| {})?;
+            json!({
+                "paper": figures_json(study_refine, &reference_refine.figures.expect("the reference was evaluated")),
+                "best": figures_json(study_refine, &best),
+                "stats": search_stats(&config.refine.search(search.seed), run),
+                "fidelity": level.describe(),
+            })
+        }
+        None => serde_json::Value::Null,
+    };
     let best_parameters: serde_json::Map<String, serde_json::Value> = names
         .iter()
         .zip(study.space.values(&optimisation.result.best))
@@ -294,26 +327,66 @@ pub fn optimize(
     let quantum_limit_rad = quantum_limit(&config.design, config.pupil_pixels, config.merit.photons)?;
     let report = json!({
         "quantum_limit_rad": quantum_limit_rad,
-        "paper": {"fast": figures_json(&study, &paper_fast), "full": full_json(paper_full)},
-        "best": {"fast": figures_json(&study, &best_fast), "full": full_json(best_full)},
+        "paper": {"fast": figures_json(study, &paper_fast), "refine": refine_json["paper"], "full": full_json(paper_full)},
+        "best": {"fast": figures_json(study, &best_fast), "refine": refine_json["best"], "full": full_json(best_full)},
         "best_parameters": best_parameters,
         "free": config.free,
         "fidelity": {"fast": config.fidelity.fast.describe(), "full": config.fidelity.full.describe()},
         "merit": config.merit,
         "objective_weights": config.objective,
-        "search": {
-            "settings": search, "evaluations": evaluations.len(), "replayed": optimisation.replayed,
-            "iterations": optimisation.result.iterations, "seconds": search_s,
-            "seconds_per_evaluation": search_s / (evaluations.len() - optimisation.replayed).max(1) as f64,
-        },
+        "search": search_stats(&search, &first),
+        "refine": {"stats": refine_json["stats"], "fidelity": refine_json["fidelity"]},
         "files": ["best.toml", "best_design.toml", "evaluations.csv", "convergence.png", "layouts.png",
-            "paper_full_model.npz", "best_full_model.npz"],
+            "paper_full_model.npz", "best_full_model.npz", "evaluations_refine.csv", "convergence_refine.png"],
     });
     write_text(
         &out.join("report.json"),
         &serde_json::to_string_pretty(&report).expect("the report serialises"),
     )?;
     Ok(report)
+}
+
+/// One search of a study at one level, with its progress bar and log.
+struct SearchStage<'a> {
+    study: &'a DesignStudy,
+    fidelity: &'a Fidelity,
+    name: &'a str,
+}
+
+impl SearchStage<'_> {
+    /// Searches from `start`, logging to `log_path`; the optimisation and its wall time.
+    fn run(
+        &self,
+        start: &[f64],
+        search: &SearchSettings,
+        log_path: &Path,
+        names: &[String],
+        resume: bool,
+    ) -> Result<(Optimisation, f64), CliError> {
+        let log = EvaluationLog::create(log_path, names, resume)?;
+        let bar = progress_bar(
+            &format!("design {} (evaluations)", self.name),
+            search.expected_evaluations(names.len()),
+        );
+        let started = std::time::Instant::now();
+        let optimisation = optimise(self.study, self.fidelity, start, search, &log, &|e| {
+            bar.set_message(format!("objective {:.4}", e.objective));
+            bar.set_position(e.index as u64 + 1);
+            bar.set_length(bar.length().unwrap_or(0).max(e.index as u64 + 1));
+        });
+        bar.finish_and_clear();
+        Ok((optimisation?, started.elapsed().as_secs_f64()))
+    }
+}
+
+/// A search's figures for the report.
+fn search_stats(settings: &SearchSettings, (run, seconds): &(Optimisation, f64)) -> serde_json::Value {
+    let fresh = run.evaluations.len() - run.replayed;
+    json!({
+        "settings": settings, "evaluations": run.evaluations.len(), "replayed": run.replayed,
+        "iterations": run.result.iterations, "seconds": seconds,
+        "seconds_per_evaluation": seconds / fresh.max(1) as f64,
+    })
 }
 
 /// The quantum limit of `design`'s pupil and sensed modes (no lantern can beat it).
@@ -466,7 +539,7 @@ fn sweep(args: &SweepArgs) -> Result<(), CliError> {
     let config = DesignConfig::load(&args.config)?;
     let origin = args.config.display().to_string();
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
-    let (study, _) = study(&config, &origin)?;
+    let (study, _) = study(&config, &config.fidelity.fast, &origin)?;
     let points = latin_hypercube(config.sweep.samples, study.space.dimension(), config.sweep.seed);
     let mine = args.shard.indices(points.len());
     let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();

@@ -17,6 +17,9 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     if let Some(fast) = ctx.design_fast {
         config.fidelity.fast = fast;
     }
+    if let Some(n) = ctx.design_refine_iterations {
+        config.refine.iterations = n;
+    }
     config.fidelity.full = Fidelity::Bpm {
         dx_um: ctx.bpm.dx_um,
         dz_um: ctx.bpm.dz_um,
@@ -37,7 +40,10 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         "| design, level | CRB (rad) | throughput | range residual (rad) | condition number | objective |\n|---|---|---|---|---|---|\n",
     );
     for design in ["paper", "best"] {
-        for level in ["fast", "full"] {
+        for level in ["fast", "refine", "full"] {
+            if report[design][level].is_null() {
+                continue;
+            }
             table += &format!(
                 "| {design}, {level} | {:.4e} | {:.4} | {:.3e} | {:.2} | {:.3} |\n",
                 cell(design, level, "crb_rad"),
@@ -54,7 +60,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         .map(|m| m.iter().map(|(k, v)| format!("{k} = {v}")).collect())
         .unwrap_or_default();
     let markdown = format!(
-        "Search: {method:?}, {evaluations} evaluations on the fast model ({fast}), {seconds:.0} s; free: {free}. \
+        "Search: {method:?}, {evaluations} evaluations on the fast model ({fast}), {seconds:.0} s; then a refinement of \
+         {refine_evaluations} evaluations ({refine}); free: {free}. \
          Figures at {photons:.0e} photons per frame; the quantum limit of the 9 modes is {quantum:.3e} rad.\n\n\
          {table}\nBest design: {best}. CRB of the paper's lantern over the best one's on the full model: \
          **{ratio:.2}x** (the target is 2x at equal or higher throughput).\n\n\
@@ -65,6 +72,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         evaluations = report["search"]["evaluations"],
         fast = config.fidelity.fast.describe(),
         seconds = report["search"]["seconds"].as_f64().unwrap_or(f64::NAN),
+        refine_evaluations = report["refine"]["stats"]["evaluations"].as_u64().unwrap_or(0),
+        refine = report["refine"]["fidelity"].as_str().unwrap_or("none"),
         free = config
             .free
             .iter()

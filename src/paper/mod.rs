@@ -38,6 +38,8 @@ pub struct Context {
     pub design_iterations: Option<u64>,
     /// The design search's fast model (the shipped study's when not given).
     pub design_fast: Option<lantern_design::Fidelity>,
+    /// Iterations of the design refinement (the shipped study's when not given).
+    pub design_refine_iterations: Option<u64>,
 }
 
 impl Context {
