@@ -110,10 +110,14 @@ fn a_design_space_maps_the_unit_box_onto_its_bounds() {
 
 #[test]
 fn the_shipped_study_parses_and_bad_configs_name_their_line() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/design-19port.toml");
-    let config = DesignConfig::load(std::path::Path::new(path)).unwrap();
-    assert_eq!(config.design.ports(), 19);
-    assert!(!config.free.is_empty());
+    for name in ["design-19port.toml", "design-19port-refine.toml"] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../examples")
+            .join(name);
+        let config = DesignConfig::load(&path).unwrap();
+        assert_eq!(config.design.ports(), 19);
+        assert!(!config.free.is_empty());
+    }
     let err = DesignConfig::from_toml("pupil_pixels = 60\n[search]\nmethod = \"simplex\"\n", "bad.toml").unwrap_err();
     assert!(err.to_string().contains("bad.toml: line 3"), "{err}");
     let err =
