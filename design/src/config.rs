@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use lantern_model::toml_errors::describe_toml_error;
 use serde::{Deserialize, Serialize};
 
 use crate::design_space::{DesignSpace, FreeParameter};
@@ -114,12 +115,8 @@ impl Default for DesignConfig {
 impl DesignConfig {
     /// Parses a configuration; errors name the line.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let config: Self = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map_or(0, |span| text[..span.start.min(text.len())].matches('\n').count() + 1);
-            DesignError::config(origin, format!("line {line}: {}", e.message().trim()))
-        })?;
+        let config: Self =
+            toml::from_str(text).map_err(|e| DesignError::config(origin, describe_toml_error(text, &e)))?;
         config.space(origin)?;
         if config.pupil_pixels < 8 {
             return Err(DesignError::config(origin, "pupil_pixels must be at least 8"));

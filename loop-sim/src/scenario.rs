@@ -4,6 +4,7 @@
 
 use std::path::{Path, PathBuf};
 
+use lantern_model::toml_errors::describe_toml_error;
 use lantern_model::zernike::ZernikeBasis;
 use serde::{Deserialize, Serialize};
 
@@ -164,10 +165,8 @@ impl Scenario {
             message,
         };
         let text = std::fs::read_to_string(path).map_err(|e| scenario_error(format!("cannot read: {e}")))?;
-        let mut scenario: Scenario = toml::from_str(&text).map_err(|e| {
-            let line = e.span().map_or(0, |span| text[..span.start].matches('\n').count() + 1);
-            scenario_error(format!("line {line}: {}", e.message()))
-        })?;
+        let mut scenario: Scenario =
+            toml::from_str(&text).map_err(|e| scenario_error(describe_toml_error(&text, &e)))?;
         let folder = path.parent().unwrap_or(Path::new("."));
         for file in [&mut scenario.lantern.model, &mut scenario.lantern.network]
             .into_iter()

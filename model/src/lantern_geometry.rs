@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{ModelError, Result};
 use crate::grid::Grid;
+use crate::toml_errors::describe_toml_error;
 
 /// How the transverse scale grows from the entrance to the single-mode end.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -52,12 +53,8 @@ pub struct LanternGeometry {
 impl LanternGeometry {
     /// Parses and validates a TOML geometry.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
-        let geometry: Self = toml::from_str(text).map_err(|e| {
-            let line = e
-                .span()
-                .map_or(0, |span| text[..span.start.min(text.len())].matches('\n').count() + 1);
-            ModelError::Physics(format!("{origin}: line {line}: {}", e.message().trim()))
-        })?;
+        let geometry: Self = toml::from_str(text)
+            .map_err(|e| ModelError::Physics(format!("{origin}: {}", describe_toml_error(text, &e))))?;
         geometry.validated(origin)
     }
 

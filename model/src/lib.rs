@@ -29,6 +29,7 @@ pub mod psf;
 pub mod reconstructor;
 pub mod simd;
 pub mod sincos;
+pub mod toml_errors;
 pub mod zernike;
 
 pub use error::{ModelError, Result};
