@@ -138,9 +138,9 @@ impl EvaluationLog {
         self.replay.get(&key(u))
     }
 
-    /// How many evaluations the earlier run left to replay.
-    pub fn replayable(&self) -> usize {
-        self.replay.len()
+    /// Makes `e`, already computed (a search's start), answer its point like a logged row.
+    pub fn remember(&mut self, e: Evaluation) {
+        self.replay.entry(key(&e.u)).or_insert(e);
     }
 
     /// Records an evaluation and appends it to the file; `renumber` gives it the log's next

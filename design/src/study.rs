@@ -81,6 +81,16 @@ pub struct Optimisation {
     pub replayed: usize,
 }
 
+impl Optimisation {
+    /// The figures of the best point, as its evaluation logged them.
+    pub fn best_figures(&self) -> Option<FiguresOfMerit> {
+        self.evaluations
+            .iter()
+            .find(|e| e.u == self.result.best)
+            .and_then(|e| e.figures)
+    }
+}
+
 /// Minimises the study's objective at the `fidelity` level from normalised coordinates `start`
 /// (the base design's for a first search, a winner's for a refinement), logging every evaluation
 /// to `log` (and replaying what an earlier run logged); `on_evaluation` sees each.

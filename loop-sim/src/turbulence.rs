@@ -438,13 +438,16 @@ fn extrusion_matrices(
         let (ji, di) = stencil[i];
         covariance.at(ji.abs_diff(k), di)
     });
-    let llt = c_zz.llt(Side::Lower).map_err(|_| {
+    let ill_posed = |expected: &str| {
         parameter_error(
             ORIGIN,
             "outer_scale_m / pixel_m",
             spec.outer_scale_m / spec.pixel_m,
-            "a ratio small enough for the stencil covariance to be numerically positive definite",
+            expected,
         )
+    };
+    let llt = c_zz.llt(Side::Lower).map_err(|_| {
+        ill_posed("a ratio small enough for the stencil covariance to be numerically positive definite")
     })?;
     // A^T = C_ZZ^-1 C_ZX.
     let a_t = llt.solve(&c_zx);
@@ -456,14 +459,9 @@ fn extrusion_matrices(
         }
         v
     });
-    let eigen = conditional.self_adjoint_eigen(Side::Lower).map_err(|_| {
-        parameter_error(
-            ORIGIN,
-            "outer_scale_m / pixel_m",
-            spec.outer_scale_m / spec.pixel_m,
-            "a ratio for which the conditional covariance has an eigendecomposition",
-        )
-    })?;
+    let eigen = conditional
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|_| ill_posed("a ratio for which the conditional covariance has an eigendecomposition"))?;
     clear_upper_vector_state();
     let (u, lambda) = (eigen.U(), eigen.S().column_vector());
     Ok(Mat::from_fn(size, s + size, |i, k| {

@@ -243,7 +243,14 @@ pub fn optimize(
         fidelity: &config.fidelity.fast,
         name: "search",
     };
-    let first = stage.run(&u0, &search, &out.join("evaluations.csv"), &names, resume)?;
+    let first = stage.run(
+        &u0,
+        Some(&reference),
+        &search,
+        &out.join("evaluations.csv"),
+        &names,
+        resume,
+    )?;
     plot_convergence(&out.join("convergence.png"), &first.0.evaluations, reference.objective)?;
     // The refinement: a local search from the fast winner on the refine level.
     let refined = match config.fidelity.refine {
@@ -256,7 +263,7 @@ pub fn optimize(
             };
             let settings = config.refine.search(search.seed);
             let path = out.join("evaluations_refine.csv");
-            let run = stage.run(&first.0.result.best, &settings, &path, &names, resume)?;
+            let run = stage.run(&first.0.result.best, None, &settings, &path, &names, resume)?;
             plot_convergence(
                 &out.join("convergence_refine.png"),
                 &run.0.evaluations,
@@ -272,7 +279,11 @@ pub fn optimize(
     };
     let study = &study_fast;
     let best_design = optimisation.best.clone();
-    let best_fast = study.figures(&best_design, &config.fidelity.fast, None, &|| {})?;
+    // The best's figures at the fast level are in the search's log unless the refinement moved it.
+    let best_fast = match optimisation.best_figures().filter(|_| refined.is_none()) {
+        Some(f) => f,
+        None => study.figures(&best_design, &config.fidelity.fast, None, &|| {})?,
+    };
     let paper_fast = reference.figures.expect("the reference was evaluated");
     let (paper_full, best_full) = if verify_full {
         let paper = full_figures(
@@ -309,7 +320,10 @@ pub fn optimize(
     let full_json = |f: Option<FiguresOfMerit>| f.map(|f| figures_json(study, &f));
     let refine_json = match &refined {
         Some((study_refine, reference_refine, level, run)) => {
-            let best = study_refine.figures(&best_design, level, None, &|| {})?;
+            let best = match run.0.best_figures() {
+                Some(f) => f,
+                None => study_refine.figures(&best_design, level, None, &|| {})?,
+            };
             json!({
                 "paper": figures_json(study_refine, &reference_refine.figures.expect("the reference was evaluated")),
                 "best": figures_json(study_refine, &best),
@@ -354,16 +368,21 @@ struct SearchStage<'a> {
 }
 
 impl SearchStage<'_> {
-    /// Searches from `start`, logging to `log_path`; the optimisation and its wall time.
+    /// Searches from `start` (whose evaluation at this level, when already made, is not made
+    /// again), logging to `log_path`; the optimisation and its wall time.
     fn run(
         &self,
         start: &[f64],
+        at_start: Option<&Evaluation>,
         search: &SearchSettings,
         log_path: &Path,
         names: &[String],
         resume: bool,
     ) -> Result<(Optimisation, f64), CliError> {
-        let log = EvaluationLog::create(log_path, names, resume)?;
+        let mut log = EvaluationLog::create(log_path, names, resume)?;
+        if let Some(e) = at_start {
+            log.remember(e.clone());
+        }
         let bar = progress_bar(
             &format!("design {} (evaluations)", self.name),
             search.expected_evaluations(names.len()),
