@@ -80,7 +80,16 @@ fn recon_recovers_what_eval_made() {
         error < 0.5 * truth.iter().map(|t| t * t).sum::<f64>(),
         "GS error {error}"
     );
-    // `--gs-acceleration none` is the library's plain iteration, with the given limits.
+    // By default it is the library's solver with its default settings, started from the linear
+    // estimate.
+    use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsAcceleration, GsSettings};
+    let from_linear = GerchbergSaxton::new(&lantern_model, GsSettings::default(), Some(&linear)).unwrap();
+    assert_eq!(
+        got,
+        lantern_model::Reconstructor::reconstruct_batch(&from_linear, &frames).unwrap()
+    );
+    // `--gs-acceleration none --gs-start flat` is the library's plain iteration from flat, with
+    // the given limits.
     let plain = dir.join("gs_plain.npy");
     let run = lantern(&[
         "recon",
@@ -92,6 +101,8 @@ fn recon_recovers_what_eval_made() {
         "none",
         "--gs-iterations",
         "30",
+        "--gs-start",
+        "flat",
         "--intensities",
         y.to_str().unwrap(),
         "--out",
@@ -102,7 +113,6 @@ fn recon_recovers_what_eval_made() {
         .unwrap()
         .into_vec()
         .unwrap();
-    use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsAcceleration, GsSettings};
     let settings = GsSettings {
         max_iterations: 30,
         acceleration: GsAcceleration::None,

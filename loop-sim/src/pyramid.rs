@@ -7,7 +7,8 @@
 //! `q D / 2` apart in the `M x M` output plane. Modulation moves the PSF around a circle of
 //! radius `r_mod` (in `lambda / D`) in `steps` positions; we move the mask instead, which leaves
 //! every output intensity unchanged (the two differ by a tilt of the output field), so one
-//! forward transform serves every step. The focal plane is sampled at half-integer pixels from
+//! forward transform serves every step. The mask is separable, so the steps that share its y
+//! displacement (`k` and `steps / 2 - k`) share the inverse transforms along y too. The focal plane is sampled at half-integer pixels from
 //! the apex, so no sample sits on a facet edge. The image is the sum of the steps' intensities.
 //!
 //! Detector pixels bin the pupil images `b x b`. The signal is the detector's valid pixels (inside
@@ -67,6 +68,15 @@ fn facet_phasors(m: usize, offset: f64) -> Vec<C32> {
         .collect()
 }
 
+/// The modulation steps that share one displacement of the mask along y: the transforms along y
+/// of the masked focal field are the same for all of them, so they are done once.
+struct StepGroup {
+    /// The mask's factor along the focal y axis.
+    y: Vec<C32>,
+    /// The mask's factor along x, one per step of the group.
+    x: Vec<Vec<C32>>,
+}
+
 /// Buffers of one worker, kept between frames so that no frame allocates (or page-faults).
 struct Scratch {
     /// `M x M`: the padded pupil, then a modulation step's focal field and its first transform.
@@ -120,8 +130,8 @@ pub struct ModulatedPyramid {
     ifft: Arc<dyn Fft<f32>>,
     /// `exp(-i pi x / M)` per padded index: samples the focal plane half a pixel off the apex.
     half_pixel_tilt: Vec<C32>,
-    /// Per modulation step, the mask's factors along the two focal axes.
-    masks: Vec<(Vec<C32>, Vec<C32>)>,
+    /// The modulation steps, grouped by the mask's displacement along y.
+    step_groups: Vec<StepGroup>,
     /// Output rows inside the pupil images, in detector order.
     image_rows: Vec<usize>,
     /// `0..M`: every column, for the full transpose of the forward transform.
@@ -194,13 +204,23 @@ impl ModulatedPyramid {
             })
             .collect();
         let q = spec.focal_sampling as f64;
-        let masks = (0..spec.modulation_steps)
-            .map(|k| {
-                let theta = 2.0 * std::f64::consts::PI * k as f64 / spec.modulation_steps as f64;
-                (
-                    facet_phasors(m, q * r * theta.cos()),
-                    facet_phasors(m, q * r * theta.sin()),
-                )
+        // Steps k and steps/2 - k (mod steps) share their y displacement.
+        let mut groups: Vec<(f64, Vec<f64>)> = Vec::new();
+        for k in 0..spec.modulation_steps {
+            let theta = 2.0 * std::f64::consts::PI * k as f64 / spec.modulation_steps as f64;
+            let (x, y) = (q * r * theta.cos(), q * r * theta.sin());
+            match groups.iter_mut().find(|(g, _)| (g - y).abs() < 1e-9) {
+                Some((_, xs)) => xs.push(x),
+                None => groups.push((y, vec![x])),
+            }
+        }
+        // Single steps first, so that consecutive chunks of groups carry similar work.
+        groups.sort_by_key(|(_, xs)| xs.len());
+        let step_groups = groups
+            .into_iter()
+            .map(|(y, xs)| StepGroup {
+                y: facet_phasors(m, y),
+                x: xs.into_iter().map(|x| facet_phasors(m, x)).collect(),
             })
             .collect();
         let image_rows = window_starts(m, n).iter().flat_map(|&start| start..start + n).collect();
@@ -224,7 +244,7 @@ impl ModulatedPyramid {
             fft,
             ifft,
             half_pixel_tilt,
-            masks,
+            step_groups,
             image_rows,
             all_columns: (0..m).collect(),
             detector_pixels: d,
@@ -261,12 +281,12 @@ impl ModulatedPyramid {
         let mut spectrum = vec![C32::default(); m * m];
         self.with_scratch(|scratch| self.focal_spectrum(pupil_field, scratch, &mut spectrum));
         let threads = rayon::current_num_threads().max(1);
-        let per_thread = self.masks.len().div_ceil(threads);
+        let per_thread = self.step_groups.len().div_ceil(threads);
         let d = self.detector_pixels;
         let mut image = self
-            .masks
+            .step_groups
             .par_chunks(per_thread)
-            .map(|masks| self.with_scratch(|scratch| self.modulate(&spectrum, masks, scratch)))
+            .map(|groups| self.with_scratch(|scratch| self.modulate(&spectrum, groups, scratch)))
             .reduce(
                 || vec![0.0; 4 * d * d],
                 |mut a, b| {
@@ -274,7 +294,7 @@ impl ModulatedPyramid {
                     a
                 },
             );
-        let scale = 1.0 / ((m as f64).powi(4) * self.masks.len() as f64);
+        let scale = 1.0 / ((m as f64).powi(4) * self.spec.modulation_steps as f64);
         image.iter_mut().for_each(|v| *v *= scale);
         image
     }
@@ -322,8 +342,8 @@ impl ModulatedPyramid {
         self.fft.process_with_scratch(spectrum, &mut scratch.fft);
     }
 
-    /// Detector image (unnormalised) of the modulation steps `masks`.
-    fn modulate(&self, spectrum: &[C32], masks: &[(Vec<C32>, Vec<C32>)], scratch: &mut Scratch) -> Vec<f64> {
+    /// Detector image (unnormalised) of some groups of modulation steps.
+    fn modulate(&self, spectrum: &[C32], groups: &[StepGroup], scratch: &mut Scratch) -> Vec<f64> {
         let m = self.m;
         let (n, b) = (self.n, self.spec.detector_binning);
         let [low, high] = window_starts(m, n);
@@ -334,14 +354,16 @@ impl ModulatedPyramid {
             images,
         } = scratch;
         images.fill(0.0);
-        for (mask_x, mask_y) in masks {
-            // The mask is separable: its y factor multiplies each row before the transform along
-            // y, its x factor each column on the way into the transform along x.
-            multiply_rows(work, spectrum, mask_y);
+        // The mask is separable: its y factor multiplies each row before the transform along y
+        // (shared by the group), its x factor each column on the way into the transform along x.
+        for group in groups {
+            multiply_rows(work, spectrum, &group.y);
             self.ifft.process_with_scratch(work, fft);
-            gather_columns_scaled(work, m, &self.image_rows, mask_x, rows);
-            self.ifft.process_with_scratch(rows, fft);
-            accumulate_windows(rows, m, n, [low, high], images);
+            for mask_x in &group.x {
+                gather_columns_scaled(work, m, &self.image_rows, mask_x, rows);
+                self.ifft.process_with_scratch(rows, fft);
+                accumulate_windows(rows, m, n, [low, high], images);
+            }
         }
         // Bin onto the detector, in double precision.
         let d = self.detector_pixels;

@@ -112,7 +112,7 @@ fn accelerated_solve_reaches_the_plain_fixed_point() {
     let fast_limit = GerchbergSaxton::new(&model, settings(200, 1e-12, accelerated), None).unwrap();
     let one_step = GerchbergSaxton::new(&model, settings(1, 0.0, GsAcceleration::None), None).unwrap();
     let plain = GerchbergSaxton::new(&model, settings(20_000, 1e-10, GsAcceleration::None), None).unwrap();
-    let fast = GerchbergSaxton::new(&model, GsSettings::default(), None).unwrap();
+    let fast = GerchbergSaxton::new(&model, settings(100, 1e-10, accelerated), None).unwrap();
     let mut rng = StdRng::seed_from_u64(17);
     let frames = 16;
     let (mut plain_iterations, mut fast_iterations, mut elsewhere) = (0, 0, Vec::new());

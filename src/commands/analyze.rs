@@ -9,7 +9,7 @@ use clap::{Args, Subcommand};
 use lantern_calib::{LinearReconstructor, NeuralReconstructor, Regularisation, paper_draw};
 use lantern_model::LanternModel;
 use lantern_model::Reconstructor;
-use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
+
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 use lantern_model::model_file::load_model;
 
@@ -98,8 +98,8 @@ pub struct Methods<'a> {
     pub seed: u64,
     /// A trained network: studied too, and the gradient solver's warm start.
     pub network: Option<&'a NeuralReconstructor>,
-    /// Gerchberg-Saxton's settings.
-    pub gs: GsSettings,
+    /// Gerchberg-Saxton's options.
+    pub gs: GsArgs,
 }
 
 /// Calls `f` with every reconstructor calibrated on `model`: linear, the network if given,
@@ -120,7 +120,7 @@ pub fn with_reconstructors<T>(
         None => &linear,
     };
     let gradient = GradientRetrieval::new(model, settings, Some(warm_start));
-    let gs = GerchbergSaxton::new(model, methods.gs, None)?;
+    let gs = methods.gs.solver(model, &linear)?;
     match methods.network {
         Some(network) => f(&[&linear, network, &gs, &gradient]),
         None => f(&[&linear, &gs, &gradient]),
@@ -257,7 +257,7 @@ pub fn linearity(
         starts: args.methods.starts,
         seed: args.methods.seed,
         network,
-        gs: args.methods.gs.settings(),
+        gs: args.methods.gs,
     };
     with_reconstructors(model, methods, |reconstructors| {
         for method in reconstructors {
@@ -326,7 +326,7 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         starts: args.methods.starts,
         seed: args.methods.seed,
         network: network.as_ref(),
-        gs: args.methods.gs.settings(),
+        gs: args.methods.gs,
     };
     let study = mixed_study(&model, args.samples, args.max_rms_rad, args.bins, methods)?;
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;

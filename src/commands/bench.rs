@@ -10,13 +10,14 @@ use lantern_model::Injection;
 use crate::cli_error::CliError;
 use crate::commands::model::build_ideal;
 use crate::commands::nn::load_network;
+use crate::commands::recon::{GsAccelerationArg, GsArgs, GsStartArg};
 use lantern_calib::characterization::synthetic::SyntheticProblem;
 use lantern_calib::network_training::initial_network;
 use lantern_calib::{
     LinearReconstructor, Method, ProbeSet, Regularisation, SolveOptions, TrainingSettings, characterize,
 };
 use lantern_model::Reconstructor;
-use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsAcceleration, GsSettings};
+use lantern_model::gerchberg_saxton::GerchbergSaxton;
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 
 #[derive(Args)]
@@ -33,6 +34,8 @@ pub struct BenchArgs {
     /// Trained network weights to time (default: the paper's architecture, initial weights).
     #[arg(long)]
     net: Option<std::path::PathBuf>,
+    #[command(flatten)]
+    gs: GsArgs,
 }
 
 /// Median time per call in microseconds: each sample times enough calls to last about 2 ms.
@@ -70,12 +73,12 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     let (model, optics) = (&built.model, &built.optics);
     let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
     let phase_retrieval = GradientRetrieval::new(model, GradientSettings::default(), Some(&linear));
-    let gs = GerchbergSaxton::new(model, GsSettings::default(), None)?;
-    let plain = GsSettings {
-        acceleration: GsAcceleration::None,
-        ..GsSettings::default()
+    let gs = args.gs.solver(model, &linear)?;
+    let plain = GsArgs {
+        gs_acceleration: GsAccelerationArg::None,
+        ..args.gs
     };
-    let gs_plain = GerchbergSaxton::new(model, plain, None)?;
+    let gs_plain = plain.solver(model, &linear)?;
     let network = match &args.net {
         Some(path) => load_network(path, model)?,
         None => {
@@ -176,11 +179,14 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         let gs_plain_us = median_us(args.samples, || {
             black_box(gs_plain.reconstruct_checked(black_box(next())));
         });
-        let zero = vec![0.0; m];
+        let start = |frame: &[f64]| match args.gs.gs_start {
+            GsStartArg::Flat => vec![0.0; m],
+            GsStartArg::Linear => linear.reconstruct_checked(frame),
+        };
         let mean_iterations = |solver: &GerchbergSaxton| {
             frames
                 .chunks_exact(n)
-                .map(|frame| solver.solve_from(&zero, frame).iterations as f64)
+                .map(|frame| solver.solve_from(&start(frame), frame).iterations as f64)
                 .sum::<f64>()
                 / n_frames as f64
         };

@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::commands::recon::GsArgs;
 use clap::Args;
 use lantern_calib::{NeuralReconstructor, stream_seed};
 use lantern_loop::lantern_wfs::LanternWfs;
@@ -14,7 +15,6 @@ use lantern_loop::pyramid::ModulatedPyramid;
 use lantern_loop::pyramid_calibration::PyramidReconstructor;
 use lantern_loop::turbulence::InfinitePhaseScreen;
 use lantern_loop::{AoSystem, Configuration, LoopRun, Scenario, StageTimes, eventual_strehl};
-use lantern_model::gerchberg_saxton::GsSettings;
 use lantern_model::model_file::load_model;
 use lantern_model::{Injection, LanternModel, Reconstructor};
 use rayon::prelude::*;
@@ -157,7 +157,7 @@ pub fn study(
         starts: 0,
         seed,
         network,
-        gs: GsSettings::default(),
+        gs: GsArgs::default(),
     };
     with_reconstructors(system.lantern.model(), methods, |reconstructors| {
         let pick =

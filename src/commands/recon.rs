@@ -4,11 +4,11 @@ use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
 use lantern_calib::{LinearReconstructor, Regularisation};
-use lantern_model::Reconstructor;
 use lantern_model::array_io::{Array, read_npy, write_npy};
 use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsAcceleration, GsSettings};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings, Weighting};
 use lantern_model::model_file::load_model;
+use lantern_model::{LanternModel, Reconstructor};
 
 use crate::cli_error::CliError;
 use crate::commands::nn::load_optional_network;
@@ -35,8 +35,17 @@ pub enum GsAccelerationArg {
     Anderson,
 }
 
+/// Where Gerchberg-Saxton starts.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum GsStartArg {
+    /// The paper's: a flat wavefront.
+    Flat,
+    /// The linear reconstructor's estimate: the same accuracy in fewer iterations (BENCHMARKS.md).
+    Linear,
+}
+
 /// Gerchberg-Saxton's options, shared by the commands that run it.
-#[derive(Args, Clone)]
+#[derive(Args, Clone, Copy)]
 pub struct GsArgs {
     /// Gerchberg-Saxton iterations, at most.
     #[arg(long, default_value_t = GsSettings::default().max_iterations)]
@@ -47,6 +56,9 @@ pub struct GsArgs {
     /// How Gerchberg-Saxton iterates (`none`: the paper's plain algorithm).
     #[arg(long, value_enum, default_value_t = GsAccelerationArg::Anderson)]
     pub gs_acceleration: GsAccelerationArg,
+    /// Where Gerchberg-Saxton starts (`flat`: the paper's).
+    #[arg(long, value_enum, default_value_t = GsStartArg::Linear)]
+    pub gs_start: GsStartArg,
 }
 
 impl Default for GsArgs {
@@ -55,6 +67,7 @@ impl Default for GsArgs {
             gs_iterations: GsSettings::default().max_iterations,
             gs_tolerance_rad: GsSettings::default().tolerance_rad,
             gs_acceleration: GsAccelerationArg::Anderson,
+            gs_start: GsStartArg::Linear,
         }
     }
 }
@@ -70,6 +83,19 @@ impl GsArgs {
                 GsAccelerationArg::Anderson => GsSettings::default().acceleration,
             },
         }
+    }
+
+    /// The solver on `model`, started where these options say (`linear`: from `linear`).
+    pub fn solver<'a>(
+        &self,
+        model: &'a LanternModel,
+        linear: &'a LinearReconstructor,
+    ) -> Result<GerchbergSaxton<'a>, CliError> {
+        let start: Option<&dyn Reconstructor> = match self.gs_start {
+            GsStartArg::Flat => None,
+            GsStartArg::Linear => Some(linear),
+        };
+        Ok(GerchbergSaxton::new(model, self.settings(), start)?)
     }
 }
 
@@ -143,7 +169,7 @@ pub fn run(args: &ReconArgs) -> Result<(), CliError> {
         None => &linear,
     };
     let gradient = GradientRetrieval::new(&model, settings, Some(warm_start));
-    let gs = GerchbergSaxton::new(&model, args.gs.settings(), None)?;
+    let gs = args.gs.solver(&model, &linear)?;
     let reconstructor: &dyn Reconstructor = match args.method {
         Method::Linear => &linear,
         Method::Nn => network

@@ -2,7 +2,6 @@
 //! mode, rescaled to an RMS drawn from [0, 1] rad), for the ideal and the beam-propagated lantern.
 
 use lantern_calib::TrainingSettings;
-use lantern_model::gerchberg_saxton::GsSettings;
 use lantern_model::gradient_retrieval::GradientSettings;
 use lantern_model::model_file::load_model;
 use serde_json::json;
@@ -54,7 +53,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             starts: GradientSettings::default().extra_starts,
             seed: ctx.seed,
             network: Some(&trained.network),
-            gs: GsSettings::default(),
+            gs: GsArgs::default(),
         };
         let study = mixed_study(&model, ctx.recon_samples, 1.0, 10, methods)?;
         plot_mixed(&ctx.file(png), &study)?;
