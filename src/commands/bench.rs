@@ -31,7 +31,8 @@ pub struct BenchArgs {
     /// Number of sensed modes.
     #[arg(long, default_value_t = 9)]
     modes: usize,
-    /// Trained network weights to time (default: the paper's architecture, initial weights).
+    /// Trained network weights to time, and to warm-start the gradient solver from (default: the
+    /// paper's architecture with initial weights, and the gradient solver from the linear estimate).
     #[arg(long)]
     net: Option<std::path::PathBuf>,
     #[command(flatten)]
@@ -72,7 +73,6 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     let built = build_ideal(injection, args.modes, 1)?;
     let (model, optics) = (&built.model, &built.optics);
     let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
-    let phase_retrieval = GradientRetrieval::new(model, GradientSettings::default(), Some(&linear));
     let gs = args.gs.solver(model, &linear)?;
     let plain = GsArgs {
         gs_acceleration: GsAccelerationArg::None,
@@ -90,6 +90,12 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
             initial_network(&widths, 1)?
         }
     };
+    // The gradient solver starts from the trained network when one is given, as `lantern recon`.
+    let (warm_start, warm_start_name): (&dyn Reconstructor, &str) = match &args.net {
+        Some(_) => (&network, "the network"),
+        None => (&linear, "linear"),
+    };
+    let phase_retrieval = GradientRetrieval::new(model, GradientSettings::default(), Some(warm_start));
     // Frames of the paper's test distribution.
     let frames = model.intensities_batch(&lantern_calib::paper_draw(64, args.modes, 1.0, 7)?);
     let (n, m) = (model.n_ports(), model.n_modes());
@@ -225,7 +231,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                 baseline: intensities,
             },
             Row {
-                path: "gradient reconstruction (mean over 64 test frames)".into(),
+                path: format!("gradient reconstruction from {warm_start_name} (mean over 64 test frames)"),
                 ours: gradient_us,
                 baseline_name: "one intensities evaluation",
                 baseline: intensities,
