@@ -8,6 +8,12 @@
 //! product. The port amplitude of an entrance field `E` is then `(U E)_p = sum (U^T e_p) E`, so
 //! the basis field is `b_p = conj(V e_p)` and `a_p = <b_p, E>` with the conjugating overlap of
 //! [`crate::input_basis::InputBasis`], losses included.
+//!
+//! The grid, its absorbing layers and the scheme are symmetric under the mirrors `x -> -x`,
+//! `y -> -y` and both; when a mirror maps the lantern onto itself, a port that it maps onto
+//! another port's core has that port's field mirrored (equal up to rounding), so it is not
+//! propagated again: the paper's lantern (hexagonal rings with a vertex on the x axis) needs 7
+//! propagations for its 19 ports.
 
 use std::path::{Path, PathBuf};
 
@@ -42,6 +48,59 @@ pub struct PortField {
     pub field: Vec<C64>,
     /// Power on the whole grid after each step, from the launch (1) to the entrance.
     pub power_along_z: Vec<f64>,
+}
+
+/// A mirror of the transverse plane about an axis of the (centred, square) grid.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mirror {
+    /// `x -> -x`.
+    X,
+    /// `y -> -y`.
+    Y,
+    /// Both: the half turn.
+    Xy,
+}
+
+impl Mirror {
+    const ALL: [Mirror; 3] = [Mirror::X, Mirror::Y, Mirror::Xy];
+
+    fn point(self, x: f64, y: f64) -> (f64, f64) {
+        match self {
+            Mirror::X => (-x, y),
+            Mirror::Y => (x, -y),
+            Mirror::Xy => (-x, -y),
+        }
+    }
+
+    /// A row-major `n x n` field on a grid centred on the axis, mirrored.
+    pub fn field(self, field: &[C64], n: usize) -> Vec<C64> {
+        let (flip_x, flip_y) = (self != Mirror::Y, self != Mirror::X);
+        (0..n * n)
+            .map(|i| {
+                let (iy, ix) = (i / n, i % n);
+                let sy = if flip_y { n - 1 - iy } else { iy };
+                let sx = if flip_x { n - 1 - ix } else { ix };
+                field[sy * n + sx]
+            })
+            .collect()
+    }
+}
+
+/// The core that `mirror` maps core `port` onto, if the mirror maps every core onto a core of the
+/// same radius (the cladding is centred, so it is then a symmetry of the whole lantern).
+fn mirrored_core(geometry: &LanternGeometry, mirror: Mirror, port: usize) -> Option<usize> {
+    let image = |c: &crate::lantern_geometry::Core| {
+        let (x, y) = mirror.point(c.x_um, c.y_um);
+        let tolerance = 1e-9 * (1.0 + x.abs() + y.abs());
+        geometry.cores.iter().position(|d| {
+            (d.x_um - x).abs() < tolerance && (d.y_um - y).abs() < tolerance && (d.radius_um - c.radius_um).abs() < 1e-9
+        })
+    };
+    if geometry.cores.iter().all(|c| image(c).is_some()) {
+        image(&geometry.cores[port])
+    } else {
+        None
+    }
 }
 
 /// Bumped whenever the propagator's numbers change, so stale cache entries are not reused.
@@ -167,12 +226,51 @@ impl BasisRun {
         })
     }
 
-    /// Every port, in parallel; results come from `cache_dir` when present there.
-    pub fn propagate_all(&self, cache_dir: Option<&Path>, on_step: &(dyn Fn() + Sync)) -> Result<Vec<PortField>> {
+    /// For each port, the lower-numbered port and the symmetry of the lantern that maps that
+    /// port's core onto its own (`None`: no such port, it is propagated).
+    pub fn mirror_sources(&self) -> Vec<Option<(usize, Mirror)>> {
         (0..self.geometry.ports())
-            .into_par_iter()
-            .map(|p| self.port_cached(p, cache_dir, on_step))
+            .map(|p| {
+                Mirror::ALL
+                    .iter()
+                    .filter_map(|&m| mirrored_core(&self.geometry, m, p).map(|q| (q, m)))
+                    .filter(|&(q, _)| q < p)
+                    .min_by_key(|&(q, _)| q)
+            })
             .collect()
+    }
+
+    /// Every port: those that no symmetry relates to a lower-numbered one in parallel (from
+    /// `cache_dir` when present there), the others mirrored from them.
+    pub fn propagate_all(&self, cache_dir: Option<&Path>, on_step: &(dyn Fn() + Sync)) -> Result<Vec<PortField>> {
+        let sources = self.mirror_sources();
+        let propagated: Vec<Option<PortField>> = sources
+            .par_iter()
+            .enumerate()
+            .map(|(p, source)| match source {
+                None => self.port_cached(p, cache_dir, on_step).map(Some),
+                Some(_) => Ok(None),
+            })
+            .collect::<Result<_>>()?;
+        let n = self.window()?.0.nx;
+        Ok(sources
+            .iter()
+            .enumerate()
+            .map(|(p, source)| match source {
+                None => propagated[p].clone().expect("propagated above"),
+                Some((q, mirror)) => {
+                    let original = propagated[*q].as_ref().expect("a source is propagated");
+                    for _ in 0..self.steps().0 {
+                        on_step();
+                    }
+                    PortField {
+                        port: p,
+                        field: mirror.field(&original.field, n),
+                        power_along_z: original.power_along_z.clone(),
+                    }
+                }
+            })
+            .collect())
     }
 
     /// One port, from the cache when present, else computed and stored there.

@@ -134,3 +134,66 @@ fn paper_lantern_basis_converges() {
     println!("span distance dz 50 vs 25: {d:e}\npowers at dz = 50: {p50:?}\npowers at dz = 25: {p25:?}");
     assert!(d < 1e-3, "halving dz changes the span by {d:e}");
 }
+
+/// A port that a mirror of the lantern maps onto another port's core gets that port's field
+/// mirrored, equal to its own propagation to rounding; a lantern without the symmetry propagates
+/// every port, and the paper's lantern needs 7 propagations for its 19 ports.
+#[test]
+fn mirrored_ports_equal_their_own_propagation() {
+    let core = |x_um: f64, y_um: f64| Core {
+        x_um,
+        y_um,
+        radius_um: 0.55,
+    };
+    let symmetric = LanternGeometry {
+        cores: vec![
+            core(0.0, 0.0),
+            core(5.0, 0.0),
+            core(0.0, 5.0),
+            core(-5.0, 0.0),
+            core(0.0, -5.0),
+        ],
+        length_um: 2000.0,
+        ..small_lantern()
+    };
+    let run = BasisRun {
+        geometry: symmetric,
+        settings: BpmSettings {
+            width_um: 112.0,
+            ..BpmSettings::default()
+        },
+        reference_index: None,
+        window_um: 48.0,
+    }
+    .validated()
+    .unwrap();
+    let sources: Vec<Option<usize>> = run.mirror_sources().iter().map(|s| s.map(|(q, _)| q)).collect();
+    assert_eq!(sources, [None, None, None, Some(1), Some(2)]);
+    let all = run.propagate_all(None, &|| {}).unwrap();
+    for port in [3, 4] {
+        let own = run.propagate_port(port, &|| {}).unwrap();
+        let norm = own.field.iter().map(|z| z.norm_sqr()).sum::<f64>().sqrt();
+        let worst = own
+            .field
+            .iter()
+            .zip(&all[port].field)
+            .map(|(a, b)| (a - b).norm())
+            .fold(0.0, f64::max);
+        assert!(
+            worst < 1e-12 * norm,
+            "port {port}: mirrored field off by {worst:e} of {norm:e}"
+        );
+        let power_gap = (own.power_along_z.last().unwrap() - all[port].power_along_z.last().unwrap()).abs();
+        assert!(power_gap < 1e-12, "port {port}: power {power_gap:e}");
+    }
+    // Turning one core off its mirror image breaks the symmetry.
+    let mut broken = run.clone();
+    broken.geometry.cores[4].x_um = 0.1;
+    assert!(broken.mirror_sources().iter().all(Option::is_none));
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/paper-19port.toml");
+    let paper = BasisRun {
+        geometry: LanternGeometry::load(std::path::Path::new(path)).unwrap(),
+        ..run
+    };
+    assert_eq!(paper.mirror_sources().iter().filter(|s| s.is_none()).count(), 7);
+}
