@@ -17,7 +17,11 @@
 //! paper's multi-WFS loop lose to the pyramid alone at high D/r0. The range guard breaks it: a
 //! frame whose `|l - p|` (RMS over the sensed modes) exceeds `lantern_range_rad` feeds `l = p` to
 //! the low pass (the lantern is ignored for that frame), so the lantern's authority over the DM is
-//! bounded by its range. `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`.
+//! bounded by its range. A second guard asks the lantern model itself: a frame whose port
+//! intensities the model at the reconstructed `l` misses by more than `lantern_misfit_max` (beyond
+//! the photon noise) ignores the lantern too; it catches the estimates that stay near the
+//! pyramid's yet are biased by a residual the lantern's few modes cannot describe.
+//! `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`.
 
 use std::time::Instant;
 
@@ -52,6 +56,11 @@ pub struct ControlSpec {
     /// Frames where the lantern and the pyramid disagree by more than this RMS over the sensed
     /// modes (radians) ignore the lantern (infinite: the paper's loop, no guard).
     pub lantern_range_rad: f64,
+    /// Frames where the lantern model at the reconstructed coefficients misses the measured port
+    /// intensities by more than this fraction beyond their photon noise,
+    /// `sqrt(max(0, |I(l) - y|^2 - sum I(l) / N_ph) / |y|^2)`, ignore the lantern (infinite: no
+    /// such guard).
+    pub lantern_misfit_max: f64,
 }
 
 impl Default for ControlSpec {
@@ -65,6 +74,7 @@ impl Default for ControlSpec {
             frames: 1000,
             lantern_gain: 1.0,
             lantern_range_rad: 0.6,
+            lantern_misfit_max: 0.25,
         }
     }
 }
@@ -90,6 +100,14 @@ impl ControlSpec {
                 "lantern_range_rad",
                 self.lantern_range_rad,
                 "> 0 rad (inf: no guard)",
+            ));
+        }
+        if self.lantern_misfit_max.is_nan() || self.lantern_misfit_max <= 0.0 {
+            return Err(parameter_error(
+                origin,
+                "lantern_misfit_max",
+                self.lantern_misfit_max,
+                "> 0 (inf: no guard)",
             ));
         }
         if self.frames == 0 {
@@ -179,6 +197,10 @@ pub struct LoopRun {
     pub strehl: Vec<f64>,
     /// Frames on which the lantern path was applied.
     pub lantern_frames: usize,
+    /// Mean over the lantern's frames (from `lantern_start_frame`, trusted or not) of the misfit
+    /// of [`ControlSpec::lantern_misfit_max`]: how far the lantern model at the reconstructed
+    /// coefficients is from the measured port intensities.
+    pub mean_lantern_misfit: f64,
     /// The DM commands after the last frame.
     pub final_commands: Vec<f64>,
     pub times: StageTimes,
@@ -260,11 +282,13 @@ impl AoSystem {
         let mut run = LoopRun {
             strehl: Vec::with_capacity(control.frames),
             lantern_frames: 0,
+            mean_lantern_misfit: 0.0,
             final_commands: Vec::new(),
             times: StageTimes::default(),
         };
         let t = &mut run.times;
         let mut photon_draws = self.lantern.noise_generator();
+        let (mut misfit_sum, mut misfit_frames) = (0.0, 0usize);
         for frame in 0..control.frames {
             let mut clock = Instant::now();
             if frame > 0 {
@@ -292,7 +316,20 @@ impl AoSystem {
             {
                 let intensities = self.lantern.measure(&field, photon_draws.as_mut());
                 lap(&mut t.lantern, &mut clock);
-                let lantern_dm = self.lantern.to_dm(&reconstructor.reconstruct(&intensities)?);
+                let estimate = reconstructor.reconstruct(&intensities)?;
+                let modelled = self.lantern.model().intensities(&estimate);
+                let (gap, norm) = modelled
+                    .iter()
+                    .zip(&intensities)
+                    .fold((0.0, 0.0), |(g, n), (m, y)| (g + (m - y) * (m - y), n + y * y));
+                // Poisson counts over N_ph photons: variance I / N_ph a port.
+                let noise = self.lantern.photons().map_or(0.0, |photons| {
+                    modelled.iter().map(|m| m.max(0.0)).sum::<f64>() / photons
+                });
+                let misfit = ((gap - noise).max(0.0) / norm.max(f64::MIN_POSITIVE)).sqrt();
+                misfit_sum += misfit;
+                misfit_frames += 1;
+                let lantern_dm = self.lantern.to_dm(&estimate);
                 let pyramid_sensed: Vec<f64> = sensed.iter().map(|&j| error[j]).collect();
                 let lantern_sensed: Vec<f64> = sensed.iter().map(|&j| lantern_dm[j]).collect();
                 let disagreement = (pyramid_sensed
@@ -302,7 +339,7 @@ impl AoSystem {
                     .sum::<f64>()
                     / sensed.len().max(1) as f64)
                     .sqrt();
-                let trusted = disagreement <= control.lantern_range_rad;
+                let trusted = disagreement <= control.lantern_range_rad && misfit <= control.lantern_misfit_max;
                 if trusted {
                     run.lantern_frames += 1;
                 }
@@ -320,6 +357,7 @@ impl AoSystem {
             progress();
         }
         run.final_commands = integrator.commands().to_vec();
+        run.mean_lantern_misfit = misfit_sum / misfit_frames.max(1) as f64;
         Ok(run)
     }
 }

@@ -110,6 +110,11 @@ impl LanternWfs {
         self.photon_noise.map(|(_, seed)| StdRng::seed_from_u64(seed))
     }
 
+    /// Photons a frame into the lantern's focal plane, if its ports count them.
+    pub fn photons(&self) -> Option<f64> {
+        self.photon_noise.map(|(photons, _)| photons)
+    }
+
     /// Port intensities as measured: noise free, or photon counts over the photon number.
     pub fn measure(&self, pupil_field: &[C64], generator: Option<&mut StdRng>) -> Vec<f64> {
         let mut y = self.intensities(pupil_field);

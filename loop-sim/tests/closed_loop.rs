@@ -17,11 +17,15 @@ const PUPIL: usize = 40;
 const FOCUS: usize = 2; // DM mode index of Noll 4.
 
 fn ideal_lantern(pixels: usize) -> LanternModel {
+    ideal_lantern_of_seed(pixels, 1)
+}
+
+fn ideal_lantern_of_seed(pixels: usize, seed: u64) -> LanternModel {
     let injection = Injection {
         pupil_pixels: pixels,
         ..Injection::default()
     };
-    let lantern = IdealLanternSpec::default().build(1.55, 1).unwrap();
+    let lantern = IdealLanternSpec::default().build(1.55, seed).unwrap();
     let nolls: Vec<usize> = (2..11).collect();
     LanternOptics::new(injection, &nolls, lantern.basis, lantern.propagation)
         .unwrap()
@@ -176,4 +180,43 @@ fn photon_noise_on_the_lantern_is_poisson_about_the_noise_free_intensities() {
             var[k] / (sigma * sigma)
         );
     }
+}
+
+/// A reconstructor calibrated on another lantern (another unitary, same shape) reads garbage: the
+/// lantern model at its estimates misses the measured intensities, and the misfit guard (the
+/// default) ignores the lantern on every frame, so the loop is the single-WFS one.
+#[test]
+fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
+    let system = system();
+    let wrong = LinearReconstructor::calibrate(
+        &ideal_lantern_of_seed(PUPIL / 2, 2),
+        0.01,
+        Regularisation::Cutoff { fraction: 1e-3 },
+    )
+    .unwrap();
+    let guarded = ControlSpec {
+        frames: 150,
+        ..ControlSpec::default()
+    };
+    let unguarded = ControlSpec {
+        lantern_misfit_max: f64::INFINITY,
+        lantern_range_rad: f64::INFINITY,
+        ..guarded
+    };
+    let run = |config, control: &ControlSpec| system.run(screen(&system, 2.0), config, control, &|| ()).unwrap();
+    let single = run(Configuration::Single, &guarded);
+    let blind = run(Configuration::Multi(&wrong), &unguarded);
+    assert_eq!(blind.lantern_frames, 50);
+    assert!(
+        blind.mean_lantern_misfit > guarded.lantern_misfit_max,
+        "misfit {}",
+        blind.mean_lantern_misfit
+    );
+    let safe = run(Configuration::Multi(&wrong), &guarded);
+    assert_eq!(safe.lantern_frames, 0);
+    let (a, b) = (
+        lantern_loop::eventual_strehl(&safe.strehl),
+        lantern_loop::eventual_strehl(&single.strehl),
+    );
+    assert!((a - b).abs() < 1e-9, "guarded {a} vs single {b}");
 }

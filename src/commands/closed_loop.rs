@@ -218,6 +218,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
                 "eventual_strehl": eventual_strehl(&r.run.strehl),
                 "frames": r.run.strehl.len(),
                 "lantern_frames": r.run.lantern_frames,
+                "mean_lantern_misfit": r.run.mean_lantern_misfit,
             })
         })
         .collect();
