@@ -94,21 +94,14 @@ impl ControlSpec {
         if !(self.lantern_gain.is_finite() && (0.0..=1.0).contains(&self.lantern_gain)) {
             return Err(parameter_error(origin, "lantern_gain", self.lantern_gain, "in [0, 1]"));
         }
-        if self.lantern_range_rad.is_nan() || self.lantern_range_rad <= 0.0 {
-            return Err(parameter_error(
-                origin,
-                "lantern_range_rad",
-                self.lantern_range_rad,
-                "> 0 rad (inf: no guard)",
-            ));
-        }
-        if self.lantern_misfit_max.is_nan() || self.lantern_misfit_max <= 0.0 {
-            return Err(parameter_error(
-                origin,
-                "lantern_misfit_max",
-                self.lantern_misfit_max,
-                "> 0 (inf: no guard)",
-            ));
+        // The guards: positive, or infinite for none.
+        for (name, value, expected) in [
+            ("lantern_range_rad", self.lantern_range_rad, "> 0 rad (inf: no guard)"),
+            ("lantern_misfit_max", self.lantern_misfit_max, "> 0 (inf: no guard)"),
+        ] {
+            if value.is_nan() || value <= 0.0 {
+                return Err(parameter_error(origin, name, value, expected));
+            }
         }
         if self.frames == 0 {
             return Err(parameter_error(origin, "frames", 0, "at least 1"));
