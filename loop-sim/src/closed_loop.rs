@@ -310,16 +310,7 @@ impl AoSystem {
                 let intensities = self.lantern.measure(&field, photon_draws.as_mut());
                 lap(&mut t.lantern, &mut clock);
                 let estimate = reconstructor.reconstruct(&intensities)?;
-                let modelled = self.lantern.model().intensities(&estimate);
-                let (gap, norm) = modelled
-                    .iter()
-                    .zip(&intensities)
-                    .fold((0.0, 0.0), |(g, n), (m, y)| (g + (m - y) * (m - y), n + y * y));
-                // Poisson counts over N_ph photons: variance I / N_ph a port.
-                let noise = self.lantern.photons().map_or(0.0, |photons| {
-                    modelled.iter().map(|m| m.max(0.0)).sum::<f64>() / photons
-                });
-                let misfit = ((gap - noise).max(0.0) / norm.max(f64::MIN_POSITIVE)).sqrt();
+                let misfit = self.lantern.misfit(&estimate, &intensities);
                 misfit_sum += misfit;
                 misfit_frames += 1;
                 let lantern_dm = self.lantern.to_dm(&estimate);

@@ -110,9 +110,20 @@ impl LanternWfs {
         self.photon_noise.map(|(_, seed)| StdRng::seed_from_u64(seed))
     }
 
-    /// Photons a frame into the lantern's focal plane, if its ports count them.
-    pub fn photons(&self) -> Option<f64> {
-        self.photon_noise.map(|(photons, _)| photons)
+    /// How far the model at `coefficients` is from the `measured` port intensities `y`, beyond
+    /// their photon noise: `sqrt(max(0, |I - y|^2 - sum I / N_ph) / |y|^2)` with `I` the modelled
+    /// intensities (Poisson counts over `N_ph` photons have variance `I / N_ph` a port; no noise
+    /// term when the ports are noise free).
+    pub fn misfit(&self, coefficients: &[f64], measured: &[f64]) -> f64 {
+        let modelled = self.model.intensities(coefficients);
+        let (gap, norm) = modelled
+            .iter()
+            .zip(measured)
+            .fold((0.0, 0.0), |(g, n), (m, y)| (g + (m - y) * (m - y), n + y * y));
+        let noise = self.photon_noise.map_or(0.0, |(photons, _)| {
+            modelled.iter().map(|m| m.max(0.0)).sum::<f64>() / photons
+        });
+        ((gap - noise).max(0.0) / norm.max(f64::MIN_POSITIVE)).sqrt()
     }
 
     /// Port intensities as measured: noise free, or photon counts over the photon number.

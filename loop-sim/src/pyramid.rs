@@ -8,8 +8,8 @@
 //! radius `r_mod` (in `lambda / D`) in `steps` positions; we move the mask instead, which leaves
 //! every output intensity unchanged (the two differ by a tilt of the output field), so one
 //! forward transform serves every step. The mask is separable, so the steps that share its y
-//! displacement (`k` and `steps / 2 - k`) share the inverse transforms along y too. The focal plane is sampled at half-integer pixels from
-//! the apex, so no sample sits on a facet edge. The image is the sum of the steps' intensities.
+//! displacement (`k` and `steps / 2 - k`) share the inverse transforms along y too. The focal
+//! plane is sampled at half-integer pixels from the apex, so no sample sits on a facet edge. The image is the sum of the steps' intensities.
 //!
 //! Detector pixels bin the pupil images `b x b`. The signal is the detector's valid pixels (inside
 //! the four pupil footprints) divided by the total flux, minus the same for a flat wavefront.

@@ -73,7 +73,7 @@ impl Mirror {
     }
 
     /// A row-major `n x n` field on a grid centred on the axis, mirrored.
-    pub fn field(self, field: &[C64], n: usize) -> Vec<C64> {
+    fn field(self, field: &[C64], n: usize) -> Vec<C64> {
         let (flip_x, flip_y) = (self != Mirror::Y, self != Mirror::X);
         (0..n * n)
             .map(|i| {
@@ -260,9 +260,7 @@ impl BasisRun {
                 None => propagated[p].clone().expect("propagated above"),
                 Some((q, mirror)) => {
                     let original = propagated[*q].as_ref().expect("a source is propagated");
-                    for _ in 0..self.steps().0 {
-                        on_step();
-                    }
+                    self.skip_steps(on_step);
                     PortField {
                         port: p,
                         field: mirror.field(&original.field, n),
@@ -273,6 +271,14 @@ impl BasisRun {
             .collect())
     }
 
+    /// Reports a port's steps done without propagating it (read from the cache or mirrored), so a
+    /// progress count stays whole.
+    fn skip_steps(&self, on_step: &(dyn Fn() + Sync)) {
+        for _ in 0..self.steps().0 {
+            on_step();
+        }
+    }
+
     /// One port, from the cache when present, else computed and stored there.
     pub fn port_cached(&self, port: usize, cache_dir: Option<&Path>, on_step: &(dyn Fn() + Sync)) -> Result<PortField> {
         let Some(dir) = cache_dir else {
@@ -280,9 +286,7 @@ impl BasisRun {
         };
         let path = dir.join(format!("bpm-{}-port{port}.npz", self.cache_key()));
         if let Ok(cached) = read_port(&path, port) {
-            for _ in 0..self.steps().0 {
-                on_step();
-            }
+            self.skip_steps(on_step);
             return Ok(cached);
         }
         let result = self.propagate_port(port, on_step)?;

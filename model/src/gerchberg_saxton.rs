@@ -145,6 +145,14 @@ impl<'a> GerchbergSaxton<'a> {
         g.iter().zip(c).map(|(a, b)| (a - b) * (a - b)).sum::<f64>().sqrt()
     }
 
+    /// Iterates from the warm start's estimate (flat without one) on the measured intensities.
+    pub fn solve(&self, measured: &[f64]) -> GsSolution {
+        let start = self
+            .warm_start
+            .map_or_else(|| vec![0.0; self.model.n_modes()], |r| r.reconstruct_checked(measured));
+        self.solve_from(&start, measured)
+    }
+
     /// Iterates from `start` on the measured intensities.
     pub fn solve_from(&self, start: &[f64], measured: &[f64]) -> GsSolution {
         let (n, m) = (self.model.n_ports(), self.model.n_modes());
@@ -227,10 +235,6 @@ impl Reconstructor for GerchbergSaxton<'_> {
     }
 
     fn reconstruct_checked(&self, intensities: &[f64]) -> Vec<f64> {
-        let start = self.warm_start.map_or_else(
-            || vec![0.0; self.model.n_modes()],
-            |r| r.reconstruct_checked(intensities),
-        );
-        self.solve_from(&start, intensities).coefficients
+        self.solve(intensities).coefficients
     }
 }

@@ -9,7 +9,6 @@ use clap::{Args, Subcommand};
 use lantern_calib::{LinearReconstructor, NeuralReconstructor, Regularisation, paper_draw};
 use lantern_model::LanternModel;
 use lantern_model::Reconstructor;
-
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 use lantern_model::model_file::load_model;
 

@@ -10,7 +10,7 @@ use lantern_model::Injection;
 use crate::cli_error::CliError;
 use crate::commands::model::build_ideal;
 use crate::commands::nn::load_network;
-use crate::commands::recon::{GsAccelerationArg, GsArgs, GsStartArg};
+use crate::commands::recon::{GsAccelerationArg, GsArgs};
 use lantern_calib::characterization::synthetic::SyntheticProblem;
 use lantern_calib::network_training::initial_network;
 use lantern_calib::{
@@ -185,14 +185,10 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         let gs_plain_us = median_us(args.samples, || {
             black_box(gs_plain.reconstruct_checked(black_box(next())));
         });
-        let start = |frame: &[f64]| match args.gs.gs_start {
-            GsStartArg::Flat => vec![0.0; m],
-            GsStartArg::Linear => linear.reconstruct_checked(frame),
-        };
         let mean_iterations = |solver: &GerchbergSaxton| {
             frames
                 .chunks_exact(n)
-                .map(|frame| solver.solve_from(&start(frame), frame).iterations as f64)
+                .map(|frame| solver.solve(frame).iterations as f64)
                 .sum::<f64>()
                 / n_frames as f64
         };

@@ -5,7 +5,6 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use crate::commands::recon::GsArgs;
 use clap::Args;
 use lantern_calib::{NeuralReconstructor, stream_seed};
 use lantern_loop::lantern_wfs::LanternWfs;
@@ -24,6 +23,7 @@ use crate::cli_error::CliError;
 use crate::commands::analyze::{Methods, with_reconstructors};
 use crate::commands::model::build_ideal;
 use crate::commands::nn::load_optional_network;
+use crate::commands::recon::GsArgs;
 use crate::plot::{LineAxes, Series, line_panels, line_plot};
 use crate::progress::progress_bar;
 
