@@ -16,7 +16,6 @@ pub mod pyramid_calibration;
 pub mod scenario;
 pub mod science;
 pub mod temporal_filter;
-mod transpose;
 pub mod turbulence;
 pub mod von_karman;
 

@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, parameter_error};
 use crate::pupil::Pupil;
-use crate::transpose::{gather_columns, gather_columns_scaled};
+use lantern_model::transpose::transpose_block;
 
 /// Optical and detector parameters of the pyramid.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -77,12 +77,16 @@ struct StepGroup {
     x: Vec<Vec<C32>>,
 }
 
+/// Rows of the output plane that one strip of the passes carries through the first-level cache.
+const STRIP_ROWS: usize = 8;
+
 /// Buffers of one worker, kept between frames so that no frame allocates (or page-faults).
 struct Scratch {
-    /// `M x M`: the padded pupil, then a modulation step's focal field and its first transform.
+    /// `M x M`: the padded pupil; then, in its first rows, a strip of a modulation step's masked
+    /// field and its transform.
     work: Vec<C32>,
-    /// The rows of the output plane inside the pupil images.
-    rows: Vec<C32>,
+    /// `[2 n, M]`: the columns of `work` inside the pupil images, as rows (shared by a group).
+    gathered: Vec<C32>,
     fft: Vec<C32>,
     /// The four pupil images `[4, n, n]` summed over the steps.
     images: Vec<f32>,
@@ -103,15 +107,23 @@ fn multiply_rows_kernel<const FMA: bool>(out: &mut [C32], a: &[C32], b: &[C32]) 
 }
 
 lantern_model::multiversion! {
-    /// Adds `|z|^2` of the pupil-image windows of `rows` (`n` rows per window row, each `m`
-    /// long, windows starting at columns `starts`) into the unbinned `images` `[4, n, n]`.
-    fn accumulate_windows(rows: &[C32], m: usize, n: usize, starts: [usize; 2], images: &mut [f32]) => accumulate_kernel
+    /// Adds `|z|^2` of the pupil-image windows of `rows` (output rows `first_row..` of the `2 n`
+    /// inside the pupil images, each `m` long, windows starting at columns `starts`) into the
+    /// unbinned `images` `[4, n, n]`.
+    fn accumulate_windows(rows: &[C32], first_row: usize, m: usize, n: usize, starts: [usize; 2], images: &mut [f32]) => accumulate_kernel
 }
 
 #[inline(always)]
-fn accumulate_kernel<const FMA: bool>(rows: &[C32], m: usize, n: usize, starts: [usize; 2], images: &mut [f32]) {
+fn accumulate_kernel<const FMA: bool>(
+    rows: &[C32],
+    first_row: usize,
+    m: usize,
+    n: usize,
+    starts: [usize; 2],
+    images: &mut [f32],
+) {
     for (r, row) in rows.chunks_exact(m).enumerate() {
-        let (qy, iy) = (r / n, r % n);
+        let (qy, iy) = ((first_row + r) / n, (first_row + r) % n);
         for (qx, start) in starts.into_iter().enumerate() {
             let image = &mut images[((2 * qy + qx) * n + iy) * n..][..n];
             for (pixel, z) in image.iter_mut().zip(&row[start..start + n]) {
@@ -132,10 +144,6 @@ pub struct ModulatedPyramid {
     half_pixel_tilt: Vec<C32>,
     /// The modulation steps, grouped by the mask's displacement along y.
     step_groups: Vec<StepGroup>,
-    /// Output rows inside the pupil images, in detector order.
-    image_rows: Vec<usize>,
-    /// `0..M`: every column, for the full transpose of the forward transform.
-    all_columns: Vec<usize>,
     /// Detector pixels across one pupil image.
     detector_pixels: usize,
     /// Flat detector indices `[4][d][d]` inside the pupil footprints.
@@ -223,7 +231,6 @@ impl ModulatedPyramid {
                 x: xs.into_iter().map(|x| facet_phasors(m, x)).collect(),
             })
             .collect();
-        let image_rows = window_starts(m, n).iter().flat_map(|&start| start..start + n).collect();
         let d = n / b;
         // A detector pixel is valid if any pupil pixel it bins is inside the aperture.
         let footprint: Vec<bool> = (0..d * d)
@@ -245,8 +252,6 @@ impl ModulatedPyramid {
             ifft,
             half_pixel_tilt,
             step_groups,
-            image_rows,
-            all_columns: (0..m).collect(),
             detector_pixels: d,
             valid,
             reference: Vec::new(),
@@ -305,7 +310,7 @@ impl ModulatedPyramid {
         let m = self.m;
         let mut scratch = taken.unwrap_or_else(|| Scratch {
             work: vec![C32::default(); m * m],
-            rows: vec![C32::default(); self.image_rows.len() * m],
+            gathered: vec![C32::default(); 2 * self.n * m],
             fft: vec![
                 C32::default();
                 self.fft
@@ -336,10 +341,25 @@ impl ModulatedPyramid {
                 row[c0 + ix] = C32::new(e.re as f32, e.im as f32) * ty * self.half_pixel_tilt[c0 + ix];
             }
         }
-        self.fft
-            .process_with_scratch(&mut padded[c0 * m..(c0 + n) * m], &mut scratch.fft);
-        gather_columns(padded, m, &self.all_columns, spectrum);
-        self.fft.process_with_scratch(spectrum, &mut scratch.fft);
+        self.forward_rows(&mut padded[c0 * m..(c0 + n) * m]);
+        // The transpose, strips of the spectrum's rows in parallel.
+        spectrum
+            .par_chunks_mut(STRIP_ROWS * m)
+            .enumerate()
+            .for_each(|(strip, rows)| {
+                let columns = rows.len() / m;
+                transpose_block(&padded[strip * STRIP_ROWS..], m, rows, m, m, columns);
+            });
+        self.forward_rows(spectrum);
+    }
+
+    /// The forward transform of every `M`-long row of `rows`, strips of rows in parallel.
+    fn forward_rows(&self, rows: &mut [C32]) {
+        let scratch_len = self.fft.get_inplace_scratch_len();
+        rows.par_chunks_mut(STRIP_ROWS * self.m).for_each_init(
+            || vec![C32::default(); scratch_len],
+            |scratch, strip| self.fft.process_with_scratch(strip, scratch),
+        );
     }
 
     /// Detector image (unnormalised) of some groups of modulation steps.
@@ -349,20 +369,35 @@ impl ModulatedPyramid {
         let [low, high] = window_starts(m, n);
         let Scratch {
             work,
-            rows,
+            gathered,
             fft,
             images,
         } = scratch;
         images.fill(0.0);
         // The mask is separable: its y factor multiplies each row before the transform along y
-        // (shared by the group), its x factor each column on the way into the transform along x.
+        // (shared by the group), its x factor each gathered column before the transform along x.
+        // Both passes run a strip of rows at a time through `work`, so that the strip stays in
+        // the first-level cache from the product through the transform to the transpose or the
+        // intensities; only `spectrum` and `gathered` stream through the second level.
         for group in groups {
-            multiply_rows(work, spectrum, &group.y);
-            self.ifft.process_with_scratch(work, fft);
+            for u0 in (0..m).step_by(STRIP_ROWS) {
+                let strip_rows = STRIP_ROWS.min(m - u0);
+                let strip = &mut work[..strip_rows * m];
+                multiply_rows(strip, &spectrum[u0 * m..(u0 + strip_rows) * m], &group.y);
+                self.ifft.process_with_scratch(strip, fft);
+                for (window, start) in [low, high].into_iter().enumerate() {
+                    let columns = &mut gathered[window * n * m + u0..];
+                    transpose_block(&strip[start..], m, columns, m, strip_rows, n);
+                }
+            }
             for mask_x in &group.x {
-                gather_columns_scaled(work, m, &self.image_rows, mask_x, rows);
-                self.ifft.process_with_scratch(rows, fft);
-                accumulate_windows(rows, m, n, [low, high], images);
+                for r0 in (0..2 * n).step_by(STRIP_ROWS) {
+                    let strip_rows = STRIP_ROWS.min(2 * n - r0);
+                    let strip = &mut work[..strip_rows * m];
+                    multiply_rows(strip, &gathered[r0 * m..(r0 + strip_rows) * m], mask_x);
+                    self.ifft.process_with_scratch(strip, fft);
+                    accumulate_windows(strip, r0, m, n, [low, high], images);
+                }
             }
         }
         // Bin onto the detector, in double precision.

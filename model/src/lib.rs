@@ -30,6 +30,7 @@ pub mod reconstructor;
 pub mod simd;
 pub mod sincos;
 pub mod toml_errors;
+pub mod transpose;
 pub mod zernike;
 
 pub use error::{ModelError, Result};
