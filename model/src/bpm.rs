@@ -19,6 +19,7 @@ use num_complex::Complex64 as C64;
 
 use crate::error::{ModelError, Result, require_positive};
 use crate::grid::Grid;
+use crate::transpose::transpose_block;
 
 /// Grid and step of a BPM run. Lengths in micrometres.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -141,6 +142,59 @@ impl Field {
     }
 }
 
+/// Rows of the field that one panel of the x half carries, transposed, through the cache.
+const PANEL_ROWS: usize = 16;
+
+/// Columns that one strip of a tridiagonal solve carries from its forward to its backward sweep.
+const STRIP: usize = 64;
+
+/// Real and imaginary planes seen as `rows x width` blocks whose rows are `stride` apart.
+struct Planes<'a> {
+    re: &'a [f64],
+    im: &'a [f64],
+    stride: usize,
+    width: usize,
+}
+
+/// As [`Planes`], writable.
+struct PlanesMut<'a> {
+    re: &'a mut [f64],
+    im: &'a mut [f64],
+    stride: usize,
+    width: usize,
+}
+
+impl Field {
+    fn planes(&self) -> Planes<'_> {
+        Planes {
+            re: &self.re,
+            im: &self.im,
+            stride: self.n,
+            width: self.n,
+        }
+    }
+
+    fn planes_mut(&mut self) -> PlanesMut<'_> {
+        PlanesMut {
+            re: &mut self.re,
+            im: &mut self.im,
+            stride: self.n,
+            width: self.n,
+        }
+    }
+}
+
+/// The x half's panel: `PANEL_ROWS` rows of the field transposed (`[x][y]`), the `V / 2` they
+/// see, and the explicit x product.
+#[derive(Debug, Clone)]
+struct Panel {
+    re: Vec<f64>,
+    im: Vec<f64>,
+    half_v: Vec<f64>,
+    out_re: Vec<f64>,
+    out_im: Vec<f64>,
+}
+
 /// One BPM run's fixed operators and scratch planes.
 #[derive(Debug, Clone)]
 pub struct Propagator {
@@ -150,12 +204,12 @@ pub struct Propagator {
     dz: f64,
     axis: Axis,
     rhs: Field,
-    scratch: Field,
-    /// Thomas factors `c'` of the current solve.
-    factors: Field,
-    /// `V / 2` and its transpose.
+    panel: Panel,
+    /// Thomas factors `c'` of one strip of a solve, `[n][STRIP]`.
+    factors_re: Vec<f64>,
+    factors_im: Vec<f64>,
+    /// `V / 2`.
     half_v: Vec<f64>,
-    half_v_t: Vec<f64>,
 }
 
 impl Propagator {
@@ -167,6 +221,7 @@ impl Propagator {
         let grid = settings.grid()?;
         let k0 = 2.0 * std::f64::consts::PI / wavelength_um;
         let n = grid.nx;
+        let panel_plane = || vec![0.0; n * PANEL_ROWS];
         Ok(Self {
             axis: Axis::new(n, settings.dx_um, settings.pml_cells, settings.pml_strength),
             grid,
@@ -174,10 +229,16 @@ impl Propagator {
             n0,
             dz: settings.dz_um,
             rhs: Field::zeros(n),
-            scratch: Field::zeros(n),
-            factors: Field::zeros(n),
+            panel: Panel {
+                re: panel_plane(),
+                im: panel_plane(),
+                half_v: panel_plane(),
+                out_re: panel_plane(),
+                out_im: panel_plane(),
+            },
+            factors_re: vec![0.0; n * STRIP],
+            factors_im: vec![0.0; n * STRIP],
             half_v: vec![0.0; n * n],
-            half_v_t: vec![0.0; n * n],
         })
     }
 
@@ -193,25 +254,56 @@ impl Propagator {
 
     /// Advances `field` by one step through the index profile `index_squared` (`n^2` at the
     /// step's midpoint).
+    ///
+    /// The x half runs on panels of `PANEL_ROWS` rows transposed into the cache, where x runs
+    /// across rows: the solve of `(1 - X) psi* = (1 + Y) psi` and the product `(1 + X) psi*`
+    /// happen there, and only their result goes back to the planes.
     pub fn step(&mut self, field: &mut Field, index_squared: &[f64]) {
         self.set_index(index_squared);
         let a = self.a();
-        let (axis, v, v_t) = (&self.axis, &self.half_v, &self.half_v_t);
-        // (1 - X) psi* = (1 + Y) psi; the x solve on transposed planes.
-        stencil_rows(axis, a, v, field, &mut self.rhs, 1.0, false);
-        transpose(&self.rhs, &mut self.scratch);
-        implicit_rows(axis, a, v_t, &mut self.scratch, &mut self.factors);
+        let n = field.n;
+        stencil_rows(&self.axis, a, (&self.half_v, n), field.planes(), self.rhs.planes_mut());
+        let panel = &mut self.panel;
+        for y0 in (0..n).step_by(PANEL_ROWS) {
+            let width = PANEL_ROWS.min(n - y0);
+            let rows = y0 * n..;
+            transpose_block(&self.rhs.re[rows.clone()], n, &mut panel.re, PANEL_ROWS, width, n);
+            transpose_block(&self.rhs.im[rows.clone()], n, &mut panel.im, PANEL_ROWS, width, n);
+            transpose_block(&self.half_v[rows.clone()], n, &mut panel.half_v, PANEL_ROWS, width, n);
+            let v = (&panel.half_v[..], PANEL_ROWS);
+            let mut psi = PlanesMut {
+                re: &mut panel.re,
+                im: &mut panel.im,
+                stride: PANEL_ROWS,
+                width,
+            };
+            implicit_rows(&self.axis, a, v, &mut psi, (&mut self.factors_re, &mut self.factors_im));
+            let out = PlanesMut {
+                re: &mut panel.out_re,
+                im: &mut panel.out_im,
+                stride: PANEL_ROWS,
+                width,
+            };
+            stencil_rows(&self.axis, a, v, psi.frozen(), out);
+            transpose_block(&panel.out_re, PANEL_ROWS, &mut field.re[rows.clone()], n, n, width);
+            transpose_block(&panel.out_im, PANEL_ROWS, &mut field.im[rows], n, n, width);
+        }
         // (1 - Y) psi' = (1 + X) psi*.
-        stencil_rows(axis, a, v_t, &self.scratch, &mut self.rhs, 1.0, false);
-        transpose(&self.rhs, field);
-        implicit_rows(axis, a, v, field, &mut self.factors);
+        implicit_rows(
+            &self.axis,
+            a,
+            (&self.half_v, n),
+            &mut field.planes_mut(),
+            (&mut self.factors_re, &mut self.factors_im),
+        );
     }
 
     /// What a lossless step keeps exactly: `sum |(1 + Y) psi|^2 dx^2`, `Y` of the last step's index
     /// profile.
     pub fn invariant(&mut self, field: &Field) -> f64 {
         let a = self.a();
-        stencil_rows(&self.axis, a, &self.half_v, field, &mut self.rhs, 1.0, false);
+        let n = field.n;
+        stencil_rows(&self.axis, a, (&self.half_v, n), field.planes(), self.rhs.planes_mut());
         self.rhs.norm_sqr() * self.grid.weight()
     }
 
@@ -230,32 +322,42 @@ impl Propagator {
         for (v, &n2) in self.half_v.iter_mut().zip(index_squared) {
             *v = 0.5 * k2 * (n2 - n0_sq);
         }
-        transpose_plane(&self.half_v, &mut self.half_v_t, self.grid.nx);
     }
 }
 
-/// `out (=, or +=) identity * input + a (D + V/2) input`, `D` acting across rows (row `i`
-/// mixes rows `i - 1`, `i`, `i + 1`), `V/2` per pixel, `a` purely imaginary.
-fn stencil_rows(axis: &Axis, a: C64, half_v: &[f64], input: &Field, out: &mut Field, identity: f64, accumulate: bool) {
-    let n = input.n;
-    let keep = if accumulate { 1.0 } else { 0.0 };
+impl<'a> PlanesMut<'a> {
+    fn frozen(&self) -> Planes<'_> {
+        Planes {
+            re: self.re,
+            im: self.im,
+            stride: self.stride,
+            width: self.width,
+        }
+    }
+}
+
+/// `out = input + a (D + V/2) input`, `D` acting across rows (row `i` mixes rows `i - 1`, `i`,
+/// `i + 1`), `V/2` per pixel (`half_v` with its row stride), `a` purely imaginary.
+fn stencil_rows(axis: &Axis, a: C64, (half_v, v_stride): (&[f64], usize), input: Planes, out: PlanesMut) {
+    let n = axis.diag.len();
+    let w = input.width;
     for i in 0..n {
         let (l, u) = (a * axis.lower[i], a * axis.upper[i]);
-        let d = C64::new(identity, 0.0) + a * axis.diag[i];
-        let row = i * n..(i + 1) * n;
-        let v = &half_v[row.clone()];
-        let (out_re, out_im) = (&mut out.re[row.clone()], &mut out.im[row.clone()]);
-        let (re, im) = (&input.re[row.clone()], &input.im[row]);
-        for x in 0..n {
+        let d = C64::new(1.0, 0.0) + a * axis.diag[i];
+        let v = &half_v[i * v_stride..][..w];
+        let (out_re, out_im) = (&mut out.re[i * out.stride..][..w], &mut out.im[i * out.stride..][..w]);
+        let at = |j: usize| (&input.re[j * input.stride..][..w], &input.im[j * input.stride..][..w]);
+        let (re, im) = at(i);
+        for x in 0..w {
             let (cr, ci) = (d.re, d.im + a.im * v[x]);
-            out_re[x] = keep * out_re[x] + cr * re[x] - ci * im[x];
-            out_im[x] = keep * out_im[x] + cr * im[x] + ci * re[x];
+            out_re[x] = cr * re[x] - ci * im[x];
+            out_im[x] = cr * im[x] + ci * re[x];
         }
         let neighbours = [(i.checked_sub(1), l), ((i + 1 < n).then_some(i + 1), u)];
         for (j, c) in neighbours {
             let Some(j) = j else { continue };
-            let (nre, nim) = (&input.re[j * n..(j + 1) * n], &input.im[j * n..(j + 1) * n]);
-            for x in 0..n {
+            let (nre, nim) = at(j);
+            for x in 0..w {
                 out_re[x] += c.re * nre[x] - c.im * nim[x];
                 out_im[x] += c.re * nim[x] + c.im * nre[x];
             }
@@ -266,24 +368,29 @@ fn stencil_rows(axis: &Axis, a: C64, half_v: &[f64], input: &Field, out: &mut Fi
 /// Solves `(1 - a (D + V/2)) psi = field` in place, `D` across rows, by the Thomas algorithm
 /// run for all columns at once: pivot `p_i = 1 - a (d_i + v_i) + a l_i c'_{i-1}`,
 /// `c'_i = -a u_i / p_i`, `g_i = (r_i + a l_i g_{i-1}) / p_i`, then `psi_i = g_i - c'_i psi_{i+1}`.
-fn implicit_rows(axis: &Axis, a: C64, half_v: &[f64], field: &mut Field, factors: &mut Field) {
-    // Column strips narrow enough that a strip's field and factors stay in cache between the
-    // forward and the backward sweep.
-    const STRIP: usize = 64;
-    let n = field.n;
-    for first in (0..n).step_by(STRIP) {
-        let cols = first..(first + STRIP).min(n);
+/// Column strips narrow enough that a strip's field and factors stay in cache between the
+/// forward and the backward sweep; `factors` holds one strip's `c'`, `[n][STRIP]`.
+fn implicit_rows(
+    axis: &Axis,
+    a: C64,
+    (half_v, v_stride): (&[f64], usize),
+    field: &mut PlanesMut,
+    (factors_re, factors_im): (&mut [f64], &mut [f64]),
+) {
+    let n = axis.diag.len();
+    let stride = field.stride;
+    for first in (0..field.width).step_by(STRIP) {
+        let width = STRIP.min(field.width - first);
         for i in 0..n {
             let (l, u) = (a * axis.lower[i], -a * axis.upper[i]);
             let d = C64::new(1.0, 0.0) - a * axis.diag[i];
-            let row = i * n + cols.start..i * n + cols.end;
-            let width = cols.len();
-            let v = &half_v[row.clone()];
-            let (prev_c, cur_c) = factors.re.split_at_mut(row.start);
-            let (prev_ci, cur_ci) = factors.im.split_at_mut(row.start);
+            let start = i * stride + first;
+            let v = &half_v[i * v_stride + first..][..width];
+            let (prev_c, cur_c) = factors_re.split_at_mut(i * STRIP);
+            let (prev_ci, cur_ci) = factors_im.split_at_mut(i * STRIP);
             let (cr, ci) = (&mut cur_c[..width], &mut cur_ci[..width]);
-            let (prev, cur) = field.re.split_at_mut(row.start);
-            let (prev_im, cur_im) = field.im.split_at_mut(row.start);
+            let (prev, cur) = field.re.split_at_mut(start);
+            let (prev_im, cur_im) = field.im.split_at_mut(start);
             let (re, im) = (&mut cur[..width], &mut cur_im[..width]);
             // pivot = d - a v + l c'_{i-1}; right side r + l g_{i-1} (no previous row at i = 0).
             if i == 0 {
@@ -299,9 +406,11 @@ fn implicit_rows(axis: &Axis, a: C64, half_v: &[f64], field: &mut Field, factors
                 }
                 continue;
             }
-            let above = row.start - n..row.start - n + width;
-            let (qr, qi) = (&prev_c[above.clone()], &prev_ci[above.clone()]);
-            let (gr, gi) = (&prev[above.clone()], &prev_im[above]);
+            let (qr, qi) = (
+                &prev_c[(i - 1) * STRIP..][..width],
+                &prev_ci[(i - 1) * STRIP..][..width],
+            );
+            let (gr, gi) = (&prev[start - stride..][..width], &prev_im[start - stride..][..width]);
             for x in 0..width {
                 let pr = d.re + l.re * qr[x] - l.im * qi[x];
                 let pi = d.im - a.im * v[x] + l.re * qi[x] + l.im * qr[x];
@@ -316,47 +425,15 @@ fn implicit_rows(axis: &Axis, a: C64, half_v: &[f64], field: &mut Field, factors
             }
         }
         for i in (0..n.saturating_sub(1)).rev() {
-            let row = i * n + cols.start..i * n + cols.end;
-            let width = cols.len();
-            let (cur, next) = field.re.split_at_mut(row.start + n);
-            let (cur_im, next_im) = field.im.split_at_mut(row.start + n);
-            let (re, im) = (&mut cur[row.start..row.end], &mut cur_im[row.start..row.end]);
+            let start = i * stride + first;
+            let (cur, next) = field.re.split_at_mut(start + stride);
+            let (cur_im, next_im) = field.im.split_at_mut(start + stride);
+            let (re, im) = (&mut cur[start..start + width], &mut cur_im[start..start + width]);
             let (nre, nim) = (&next[..width], &next_im[..width]);
-            let (cr, ci) = (&factors.re[row.clone()], &factors.im[row]);
+            let (cr, ci) = (&factors_re[i * STRIP..][..width], &factors_im[i * STRIP..][..width]);
             for x in 0..width {
                 re[x] -= cr[x] * nre[x] - ci[x] * nim[x];
                 im[x] -= cr[x] * nim[x] + ci[x] * nre[x];
-            }
-        }
-    }
-}
-
-/// Transpose of both planes.
-fn transpose(input: &Field, out: &mut Field) {
-    transpose_plane(&input.re, &mut out.re, input.n);
-    transpose_plane(&input.im, &mut out.im, input.n);
-}
-
-/// Transpose of an `n x n` plane through 8 x 8 tiles (each tile read row by row and written row
-/// by row; eight rows of a power-of-two stride still fit the cache's associativity).
-fn transpose_plane(src: &[f64], dst: &mut [f64], n: usize) {
-    const T: usize = 8;
-    let mut tile = [[0.0f64; T]; T];
-    for by in (0..n).step_by(T) {
-        let h = T.min(n - by);
-        for bx in (0..n).step_by(T) {
-            let w = T.min(n - bx);
-            for y in 0..h {
-                let row = &src[(by + y) * n + bx..(by + y) * n + bx + w];
-                for (x, &value) in row.iter().enumerate() {
-                    tile[x][y] = value;
-                }
-            }
-            for (x, column) in tile.iter().enumerate().take(w) {
-                let out = &mut dst[(bx + x) * n + by..(bx + x) * n + by + h];
-                for (o, &value) in out.iter_mut().zip(column) {
-                    *o = value;
-                }
             }
         }
     }

@@ -17,8 +17,10 @@ use lantern_calib::{
     LinearReconstructor, Method, ProbeSet, Regularisation, SolveOptions, TrainingSettings, characterize,
 };
 use lantern_model::Reconstructor;
+use lantern_model::bpm::{BpmSettings, Field, Propagator};
 use lantern_model::gerchberg_saxton::GerchbergSaxton;
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+use lantern_model::lantern_geometry::LanternGeometry;
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -56,6 +58,28 @@ fn median_us(samples: usize, mut f: impl FnMut()) -> f64 {
         .collect();
     times.sort_by(f64::total_cmp);
     times[times.len() / 2]
+}
+
+/// Median microseconds of one beam-propagation step through the middle of the paper's taper on
+/// the paper's grid, and of copying the field's two planes (the memory traffic of one pass).
+fn bpm_step_us(samples: usize) -> Result<(f64, f64), CliError> {
+    let geometry = LanternGeometry::from_toml(include_str!("../../examples/paper-19port.toml"), "paper-19port.toml")?;
+    let settings = BpmSettings::default();
+    let mut propagator = Propagator::new(&settings, geometry.wavelength_um, geometry.cladding_index)?;
+    let grid = propagator.grid().clone();
+    let mut index_squared = vec![0.0; grid.len()];
+    geometry.index_squared(&grid, 0.5 * geometry.length_um, &mut index_squared);
+    let beam: Vec<lantern_model::C64> =
+        grid.evaluate(|x, y| lantern_model::C64::new((-(x * x + y * y) / 400.0).exp(), 0.0));
+    let mut field = Field::from_complex(grid.nx, &beam);
+    let samples = samples.min(15);
+    let step = median_us(samples, || propagator.step(black_box(&mut field), &index_squared));
+    let mut copy = field.clone();
+    let copy_us = median_us(samples, || {
+        copy.re.copy_from_slice(black_box(&field.re));
+        copy.im.copy_from_slice(black_box(&field.im));
+    });
+    Ok((step, copy_us))
 }
 
 struct Row {
@@ -193,7 +217,8 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                 / n_frames as f64
         };
         let (gs_iterations, gs_plain_iterations) = (mean_iterations(&gs), mean_iterations(&gs_plain));
-        vec![
+        let (bpm_step, bpm_copy) = bpm_step_us(args.samples)?;
+        Ok::<_, CliError>(vec![
             Row {
                 path: "characterization solve, N = 19, Q = N^2 (lifted + refinement)".into(),
                 ours: characterization,
@@ -250,8 +275,14 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                 baseline_name: "central differences, 2M misfits",
                 baseline: gradient_fd,
             },
-        ]
-    });
+            Row {
+                path: "BPM z-step, the paper's lantern and grid (512 x 512 at 1 um, dz = 50 um)".into(),
+                ours: bpm_step,
+                baseline_name: "a copy of the field's two planes",
+                baseline: bpm_copy,
+            },
+        ])
+    })?;
     println!(
         "N = {n}, M = {m}, P = {} ({} active pixels), one thread, median of {} samples",
         model.pupil_pixels(),
