@@ -184,8 +184,8 @@ impl Field {
     }
 }
 
-/// The x half's panel: `PANEL_ROWS` rows of the field transposed (`[x][y]`), the `V / 2` they
-/// see, and the explicit x product.
+/// The x half's panel: `PANEL_ROWS` rows of `(1 + Y) psi` transposed (`[x][y]`), the `V / 2`
+/// they see, and the explicit x product (first the panel's rows of `(1 + Y) psi` untransposed).
 #[derive(Debug, Clone)]
 struct Panel {
     re: Vec<f64>,
@@ -203,6 +203,7 @@ pub struct Propagator {
     n0: f64,
     dz: f64,
     axis: Axis,
+    /// The right side of the y half, then its solution, swapped into the field.
     rhs: Field,
     panel: Panel,
     /// Thomas factors `c'` of one strip of a solve, `[n][STRIP]`.
@@ -256,20 +257,28 @@ impl Propagator {
     /// step's midpoint).
     ///
     /// The x half runs on panels of `PANEL_ROWS` rows transposed into the cache, where x runs
-    /// across rows: the solve of `(1 - X) psi* = (1 + Y) psi` and the product `(1 + X) psi*`
-    /// happen there, and only their result goes back to the planes.
+    /// across rows: the product `(1 + Y) psi` of the panel's rows, the solve of
+    /// `(1 - X) psi* = (1 + Y) psi` and the product `(1 + X) psi*` happen there, and only the
+    /// last goes back to a plane, the right side of the y half's solve.
     pub fn step(&mut self, field: &mut Field, index_squared: &[f64]) {
         self.set_index(index_squared);
         let a = self.a();
         let n = field.n;
-        stencil_rows(&self.axis, a, (&self.half_v, n), field.planes(), self.rhs.planes_mut());
         let panel = &mut self.panel;
         for y0 in (0..n).step_by(PANEL_ROWS) {
             let width = PANEL_ROWS.min(n - y0);
-            let rows = y0 * n..;
-            transpose_block(&self.rhs.re[rows.clone()], n, &mut panel.re, PANEL_ROWS, width, n);
-            transpose_block(&self.rhs.im[rows.clone()], n, &mut panel.im, PANEL_ROWS, width, n);
-            transpose_block(&self.half_v[rows.clone()], n, &mut panel.half_v, PANEL_ROWS, width, n);
+            // (1 + Y) psi on the panel's rows, transposed into the panel.
+            let rows = PlanesMut {
+                re: &mut panel.out_re,
+                im: &mut panel.out_im,
+                stride: n,
+                width: n,
+            };
+            stencil_rows(&self.axis, a, (&self.half_v, n), field.planes(), rows, y0..y0 + width);
+            transpose_block(&panel.out_re, n, &mut panel.re, PANEL_ROWS, width, n);
+            transpose_block(&panel.out_im, n, &mut panel.im, PANEL_ROWS, width, n);
+            transpose_block(&self.half_v[y0 * n..], n, &mut panel.half_v, PANEL_ROWS, width, n);
+            // (1 - X) psi* = (1 + Y) psi, then (1 + X) psi* into the right side of the y half.
             let v = (&panel.half_v[..], PANEL_ROWS);
             let mut psi = PlanesMut {
                 re: &mut panel.re,
@@ -284,18 +293,20 @@ impl Propagator {
                 stride: PANEL_ROWS,
                 width,
             };
-            stencil_rows(&self.axis, a, v, psi.frozen(), out);
-            transpose_block(&panel.out_re, PANEL_ROWS, &mut field.re[rows.clone()], n, n, width);
-            transpose_block(&panel.out_im, PANEL_ROWS, &mut field.im[rows], n, n, width);
+            stencil_rows(&self.axis, a, v, psi.frozen(), out, 0..n);
+            transpose_block(&panel.out_re, PANEL_ROWS, &mut self.rhs.re[y0 * n..], n, n, width);
+            transpose_block(&panel.out_im, PANEL_ROWS, &mut self.rhs.im[y0 * n..], n, n, width);
         }
         // (1 - Y) psi' = (1 + X) psi*.
         implicit_rows(
             &self.axis,
             a,
             (&self.half_v, n),
-            &mut field.planes_mut(),
+            &mut self.rhs.planes_mut(),
             (&mut self.factors_re, &mut self.factors_im),
         );
+        std::mem::swap(&mut field.re, &mut self.rhs.re);
+        std::mem::swap(&mut field.im, &mut self.rhs.im);
     }
 
     /// What a lossless step keeps exactly: `sum |(1 + Y) psi|^2 dx^2`, `Y` of the last step's index
@@ -303,7 +314,14 @@ impl Propagator {
     pub fn invariant(&mut self, field: &Field) -> f64 {
         let a = self.a();
         let n = field.n;
-        stencil_rows(&self.axis, a, (&self.half_v, n), field.planes(), self.rhs.planes_mut());
+        stencil_rows(
+            &self.axis,
+            a,
+            (&self.half_v, n),
+            field.planes(),
+            self.rhs.planes_mut(),
+            0..n,
+        );
         self.rhs.norm_sqr() * self.grid.weight()
     }
 
@@ -336,16 +354,24 @@ impl<'a> PlanesMut<'a> {
     }
 }
 
-/// `out = input + a (D + V/2) input`, `D` acting across rows (row `i` mixes rows `i - 1`, `i`,
-/// `i + 1`), `V/2` per pixel (`half_v` with its row stride), `a` purely imaginary.
-fn stencil_rows(axis: &Axis, a: C64, (half_v, v_stride): (&[f64], usize), input: Planes, out: PlanesMut) {
+/// Rows `rows` of `input + a (D + V/2) input` into the rows of `out` from 0, `D` acting across
+/// rows (row `i` mixes rows `i - 1`, `i`, `i + 1`), `V/2` per pixel (`half_v` with its row
+/// stride), `a` purely imaginary.
+fn stencil_rows(
+    axis: &Axis,
+    a: C64,
+    (half_v, v_stride): (&[f64], usize),
+    input: Planes,
+    out: PlanesMut,
+    rows: std::ops::Range<usize>,
+) {
     let n = axis.diag.len();
     let w = input.width;
-    for i in 0..n {
+    for (o, i) in rows.enumerate() {
         let (l, u) = (a * axis.lower[i], a * axis.upper[i]);
         let d = C64::new(1.0, 0.0) + a * axis.diag[i];
         let v = &half_v[i * v_stride..][..w];
-        let (out_re, out_im) = (&mut out.re[i * out.stride..][..w], &mut out.im[i * out.stride..][..w]);
+        let (out_re, out_im) = (&mut out.re[o * out.stride..][..w], &mut out.im[o * out.stride..][..w]);
         let at = |j: usize| (&input.re[j * input.stride..][..w], &input.im[j * input.stride..][..w]);
         let (re, im) = at(i);
         for x in 0..w {
