@@ -4,6 +4,7 @@
 
 use lantern_model::Grid;
 use lantern_model::aperture::circular_aperture;
+use lantern_model::sincos::sin_cos_slice;
 use num_complex::Complex64 as C64;
 use serde::{Deserialize, Serialize};
 
@@ -65,10 +66,19 @@ impl Pupil {
         self.spec.pupil_pixels
     }
 
-    /// `field = a exp(i phase)`, the phase in radians on the whole grid.
+    /// `field = a exp(i phase)`, the phase in radians on the whole grid (vectorised sine and
+    /// cosine, about 1 ulp).
     pub fn field_into(&self, phase: &[f64], field: &mut [C64]) {
-        for ((f, &a), &p) in field.iter_mut().zip(&self.amplitude).zip(phase) {
-            *f = if a > 0.0 { C64::from_polar(a, p) } else { C64::default() };
+        assert_eq!(phase.len(), self.amplitude.len(), "pupil phase");
+        assert_eq!(field.len(), self.amplitude.len(), "pupil field");
+        let (mut cos, mut sin) = (vec![0.0; phase.len()], vec![0.0; phase.len()]);
+        sin_cos_slice(phase, &mut cos, &mut sin);
+        for (((f, &a), c), s) in field.iter_mut().zip(&self.amplitude).zip(cos).zip(sin) {
+            *f = if a > 0.0 {
+                C64::new(a * c, a * s)
+            } else {
+                C64::default()
+            };
         }
     }
 }
