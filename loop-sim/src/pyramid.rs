@@ -403,9 +403,12 @@ impl ModulatedPyramid {
         // Bin onto the detector, in double precision.
         let d = self.detector_pixels;
         let mut detector = vec![0.0f64; 4 * d * d];
-        for (i, &v) in images.iter().enumerate() {
-            let (image, y, x) = (i / (n * n), (i / n) % n, i % n);
-            detector[(image * d + y / b) * d + x / b] += v as f64;
+        for (r, row) in images.chunks_exact(n).enumerate() {
+            // Row r is row r % n of image r / n: detector row (r / n) d + (r % n) / b.
+            let out = &mut detector[(r / n * d + r % n / b) * d..][..d];
+            for (pixel, block) in out.iter_mut().zip(row.chunks_exact(b)) {
+                *pixel += block.iter().map(|&v| v as f64).sum::<f64>();
+            }
         }
         detector
     }
