@@ -112,14 +112,17 @@ lantern_model::multiversion! {
     fn dot_f32(a: &[f32], b: &[f32], out: &mut f32) => dot_kernel
 }
 
-/// Dot product with independent partial sums, so that it vectorises.
+/// Dot product with independent partial sums, so that it vectorises; `a`, a row of the command
+/// matrix streamed from memory, is prefetched 2 KB ahead.
 #[inline(always)]
 fn dot_kernel<const FMA: bool>(a: &[f32], b: &[f32], out: &mut f32) {
     const LANES: usize = 16;
+    const AHEAD: usize = 32;
     let mut partial = [0.0f32; LANES];
     let (ac, bc) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
     let tail: f32 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in ac.zip(bc) {
+    for (i, (x, y)) in ac.zip(bc).enumerate() {
+        lantern_model::simd::prefetch(a, (i + AHEAD) * LANES);
         for l in 0..LANES {
             partial[l] = if FMA {
                 x[l].mul_add(y[l], partial[l])

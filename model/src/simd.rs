@@ -57,6 +57,19 @@ impl Lane {
     }
 }
 
+/// Hints the processor to bring the cache line of `slice[index]` into the first-level cache, for
+/// streams that cross more page boundaries than the hardware prefetchers follow; nothing when
+/// `index` is past the end. A hint: it never faults and changes no result.
+#[inline(always)]
+pub fn prefetch<T>(slice: &[T], index: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if index < slice.len() {
+        use std::arch::x86_64::{_MM_HINT_T0, _mm_prefetch};
+        // SAFETY: the address lies inside `slice`; a prefetch reads nothing architecturally.
+        unsafe { _mm_prefetch::<_MM_HINT_T0>(slice.as_ptr().add(index).cast()) };
+    }
+}
+
 /// `a * b + c`, fused where the kernel is compiled with FMA (never a slow software fma).
 #[inline(always)]
 pub fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
