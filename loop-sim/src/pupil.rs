@@ -67,18 +67,26 @@ impl Pupil {
     }
 
     /// `field = a exp(i phase)`, the phase in radians on the whole grid (vectorised sine and
-    /// cosine, about 1 ulp).
+    /// cosine, about 1 ulp, through stack buffers: no allocation on the loop's hot path).
     pub fn field_into(&self, phase: &[f64], field: &mut [C64]) {
+        const CHUNK: usize = 256;
         assert_eq!(phase.len(), self.amplitude.len(), "pupil phase");
         assert_eq!(field.len(), self.amplitude.len(), "pupil field");
-        let (mut cos, mut sin) = (vec![0.0; phase.len()], vec![0.0; phase.len()]);
-        sin_cos_slice(phase, &mut cos, &mut sin);
-        for (((f, &a), c), s) in field.iter_mut().zip(&self.amplitude).zip(cos).zip(sin) {
-            *f = if a > 0.0 {
-                C64::new(a * c, a * s)
-            } else {
-                C64::default()
-            };
+        let (mut cos, mut sin) = ([0.0; CHUNK], [0.0; CHUNK]);
+        for ((phase, amplitude), field) in phase
+            .chunks(CHUNK)
+            .zip(self.amplitude.chunks(CHUNK))
+            .zip(field.chunks_mut(CHUNK))
+        {
+            let len = phase.len();
+            sin_cos_slice(phase, &mut cos[..len], &mut sin[..len]);
+            for (((f, &a), c), s) in field.iter_mut().zip(amplitude).zip(&cos).zip(&sin) {
+                *f = if a > 0.0 {
+                    C64::new(a * c, a * s)
+                } else {
+                    C64::default()
+                };
+            }
         }
     }
 }

@@ -17,6 +17,7 @@
 
 use std::sync::{Arc, Mutex};
 
+use lantern_model::transpose::transpose_block;
 use num_complex::{Complex32 as C32, Complex64 as C64};
 use rayon::prelude::*;
 use rustfft::{Fft, FftPlanner};
@@ -24,7 +25,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, parameter_error};
 use crate::pupil::Pupil;
-use lantern_model::transpose::transpose_block;
 
 /// Optical and detector parameters of the pyramid.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

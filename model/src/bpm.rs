@@ -12,8 +12,8 @@
 //! for the measured budget). Perfectly matched layers are complex coordinate stretches
 //! `s = 1 + i sigma (depth / width)^2` over the outer cells of each side.
 //!
-//! Fields are stored as separate real and imaginary planes, row-major `[y][x]`; the x solves run
-//! on the transposed planes, so every sweep is a vector operation over whole rows.
+//! Fields are stored as separate real and imaginary planes, row-major `[y][x]`; the x half runs on
+//! panels of rows transposed into the cache, so every sweep is a vector operation over whole rows.
 
 use num_complex::Complex64 as C64;
 
@@ -275,8 +275,11 @@ impl Propagator {
                 width: n,
             };
             stencil_rows(&self.axis, a, (&self.half_v, n), field.planes(), rows, y0..y0 + width);
-            transpose_block(&panel.out_re, n, &mut panel.re, PANEL_ROWS, width, n);
-            transpose_block(&panel.out_im, n, &mut panel.im, PANEL_ROWS, width, n);
+            let (src, dst) = (
+                (&panel.out_re[..], &panel.out_im[..]),
+                (&mut panel.re[..], &mut panel.im[..]),
+            );
+            transpose_planes(src, n, dst, PANEL_ROWS, width, n);
             transpose_block(&self.half_v[y0 * n..], n, &mut panel.half_v, PANEL_ROWS, width, n);
             // (1 - X) psi* = (1 + Y) psi, then (1 + X) psi* into the right side of the y half.
             let v = (&panel.half_v[..], PANEL_ROWS);
@@ -294,8 +297,11 @@ impl Propagator {
                 width,
             };
             stencil_rows(&self.axis, a, v, psi.frozen(), out, 0..n);
-            transpose_block(&panel.out_re, PANEL_ROWS, &mut self.rhs.re[y0 * n..], n, n, width);
-            transpose_block(&panel.out_im, PANEL_ROWS, &mut self.rhs.im[y0 * n..], n, n, width);
+            let (src, dst) = (
+                (&panel.out_re[..], &panel.out_im[..]),
+                (&mut self.rhs.re[y0 * n..], &mut self.rhs.im[y0 * n..]),
+            );
+            transpose_planes(src, PANEL_ROWS, dst, n, n, width);
         }
         // (1 - Y) psi' = (1 + X) psi*.
         implicit_rows(
@@ -341,6 +347,19 @@ impl Propagator {
             *v = 0.5 * k2 * (n2 - n0_sq);
         }
     }
+}
+
+/// [`transpose_block`] of a real and an imaginary plane alike.
+fn transpose_planes(
+    (src_re, src_im): (&[f64], &[f64]),
+    src_stride: usize,
+    (dst_re, dst_im): (&mut [f64], &mut [f64]),
+    dst_stride: usize,
+    rows: usize,
+    cols: usize,
+) {
+    transpose_block(src_re, src_stride, dst_re, dst_stride, rows, cols);
+    transpose_block(src_im, src_stride, dst_im, dst_stride, rows, cols);
 }
 
 impl<'a> PlanesMut<'a> {

@@ -60,22 +60,15 @@ pub fn transpose_block<T: Word64>(
         };
         return;
     }
-    transpose_scalar(src, src_stride, dst, dst_stride, 0..rows, 0..cols);
+    transpose_scalar(src, src_stride, dst, dst_stride, rows, cols);
 }
 
-/// The element-by-element transpose of the rows `rows` and columns `cols` of the block.
-fn transpose_scalar<T: Copy>(
-    src: &[T],
-    src_stride: usize,
-    dst: &mut [T],
-    dst_stride: usize,
-    rows: std::ops::Range<usize>,
-    cols: std::ops::Range<usize>,
-) {
-    for c0 in cols.clone().step_by(PANEL_COLUMNS) {
-        let c1 = (c0 + PANEL_COLUMNS).min(cols.end);
-        for r0 in rows.clone().step_by(8) {
-            let r1 = (r0 + 8).min(rows.end);
+/// The element-by-element transpose of the block, in the same panels.
+fn transpose_scalar<T: Copy>(src: &[T], src_stride: usize, dst: &mut [T], dst_stride: usize, rows: usize, cols: usize) {
+    for c0 in (0..cols).step_by(PANEL_COLUMNS) {
+        let c1 = (c0 + PANEL_COLUMNS).min(cols);
+        for r0 in (0..rows).step_by(8) {
+            let r1 = (r0 + 8).min(rows);
             for c in c0..c1 {
                 for r in r0..r1 {
                     dst[c * dst_stride + r] = src[r * src_stride + c];
@@ -173,39 +166,10 @@ mod tests {
                 transpose_block(&src, ss, &mut dst, ds, rows, cols);
                 assert_eq!(dst, expected, "{rows} x {cols}");
                 let mut scalar = vec![u64::MAX; expected.len()];
-                transpose_scalar(&src, ss, &mut scalar, ds, 0..rows, 0..cols);
+                transpose_scalar(&src, ss, &mut scalar, ds, rows, cols);
                 assert_eq!(scalar, expected, "scalar {rows} x {cols}");
             }
         }
-    }
-
-    /// Timing, not a check: `cargo test --release -p lantern-model --lib transpose -- --ignored
-    /// --nocapture`.
-    #[test]
-    #[ignore]
-    fn time_a_bpm_plane() {
-        let n = 512;
-        let src: Vec<f64> = (0..n * n).map(|i| i as f64).collect();
-        let mut dst = vec![0.0; n * n];
-        let time = |f: &mut dyn FnMut(&mut [f64])| {
-            let mut dst = vec![0.0; n * n];
-            let mut t: Vec<f64> = (0..21)
-                .map(|_| {
-                    let start = std::time::Instant::now();
-                    for _ in 0..10 {
-                        f(&mut dst);
-                    }
-                    start.elapsed().as_secs_f64() * 1e5
-                })
-                .collect();
-            t.sort_by(f64::total_cmp);
-            t[10]
-        };
-        let fast = time(&mut |d| transpose_block(&src, n, d, n, n, n));
-        let scalar = time(&mut |d| transpose_scalar(&src, n, d, n, 0..n, 0..n));
-        let copy = time(&mut |d| d.copy_from_slice(&src));
-        transpose_block(&src, n, &mut dst, n, n, n);
-        println!("512 x 512 f64: {fast:.0} us, element by element {scalar:.0} us, a copy {copy:.0} us");
     }
 
     #[test]

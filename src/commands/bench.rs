@@ -21,6 +21,7 @@ use lantern_model::bpm::{BpmSettings, Field, Propagator};
 use lantern_model::gerchberg_saxton::GerchbergSaxton;
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 use lantern_model::lantern_geometry::LanternGeometry;
+use lantern_model::transpose::transpose_block;
 
 #[derive(Args)]
 pub struct BenchArgs {
@@ -80,6 +81,16 @@ fn bpm_step_us(samples: usize) -> Result<(f64, f64), CliError> {
         copy.im.copy_from_slice(black_box(&field.im));
     });
     Ok((step, copy_us))
+}
+
+/// Median microseconds of transposing one plane of the paper's BPM grid, and of copying it.
+fn transpose_us(samples: usize) -> (f64, f64) {
+    let n = 512;
+    let src: Vec<f64> = (0..n * n).map(|i| i as f64).collect();
+    let mut dst = vec![0.0; n * n];
+    let transpose = median_us(samples, || transpose_block(black_box(&src), n, &mut dst, n, n, n));
+    let copy = median_us(samples, || dst.copy_from_slice(black_box(&src)));
+    (transpose, copy)
 }
 
 struct Row {
@@ -218,6 +229,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         };
         let (gs_iterations, gs_plain_iterations) = (mean_iterations(&gs), mean_iterations(&gs_plain));
         let (bpm_step, bpm_copy) = bpm_step_us(args.samples)?;
+        let (transpose, plane_copy) = transpose_us(args.samples);
         Ok::<_, CliError>(vec![
             Row {
                 path: "characterization solve, N = 19, Q = N^2 (lifted + refinement)".into(),
@@ -274,6 +286,12 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                 ours: gradient,
                 baseline_name: "central differences, 2M misfits",
                 baseline: gradient_fd,
+            },
+            Row {
+                path: "transpose of a 512 x 512 f64 plane (AVX2 4 x 4 tiles)".into(),
+                ours: transpose,
+                baseline_name: "a copy of the plane",
+                baseline: plane_copy,
             },
             Row {
                 path: "BPM z-step, the paper's lantern and grid (512 x 512 at 1 um, dz = 50 um)".into(),
