@@ -19,6 +19,7 @@ use num_complex::Complex64 as C64;
 
 use crate::error::{ModelError, Result, require_positive};
 use crate::grid::Grid;
+use crate::simd::{madd, multiversion, sum_of_squares};
 use crate::transpose::transpose_block;
 
 /// Grid and step of a BPM run. Lengths in micrometres.
@@ -130,7 +131,7 @@ impl Field {
 
     /// `sum |psi|^2` (multiply by the pixel area for power).
     pub fn norm_sqr(&self) -> f64 {
-        self.re.iter().map(|v| v * v).sum::<f64>() + self.im.iter().map(|v| v * v).sum::<f64>()
+        sum_of_squares(&self.re) + sum_of_squares(&self.im)
     }
 
     fn zeros(n: usize) -> Self {
@@ -184,13 +185,13 @@ impl Field {
     }
 }
 
-/// The x half's panel: `PANEL_ROWS` rows of `(1 + Y) psi` transposed (`[x][y]`), the `V / 2`
+/// The x half's panel: `PANEL_ROWS` rows of `(1 + Y) psi` transposed (`[x][y]`), the `n^2`
 /// they see, and the explicit x product (first the panel's rows of `(1 + Y) psi` untransposed).
 #[derive(Debug, Clone)]
 struct Panel {
     re: Vec<f64>,
     im: Vec<f64>,
-    half_v: Vec<f64>,
+    index_squared: Vec<f64>,
     out_re: Vec<f64>,
     out_im: Vec<f64>,
 }
@@ -209,8 +210,6 @@ pub struct Propagator {
     /// Thomas factors `c'` of one strip of a solve, `[n][STRIP]`.
     factors_re: Vec<f64>,
     factors_im: Vec<f64>,
-    /// `V / 2`.
-    half_v: Vec<f64>,
 }
 
 impl Propagator {
@@ -233,13 +232,12 @@ impl Propagator {
             panel: Panel {
                 re: panel_plane(),
                 im: panel_plane(),
-                half_v: panel_plane(),
+                index_squared: panel_plane(),
                 out_re: panel_plane(),
                 out_im: panel_plane(),
             },
             factors_re: vec![0.0; n * STRIP],
             factors_im: vec![0.0; n * STRIP],
-            half_v: vec![0.0; n * n],
         })
     }
 
@@ -261,8 +259,7 @@ impl Propagator {
     /// `(1 - X) psi* = (1 + Y) psi` and the product `(1 + X) psi*` happen there, and only the
     /// last goes back to a plane, the right side of the y half's solve.
     pub fn step(&mut self, field: &mut Field, index_squared: &[f64]) {
-        self.set_index(index_squared);
-        let a = self.a();
+        let op = HalfStep::new(&self.axis, self.dz, self.k0, self.n0);
         let n = field.n;
         let panel = &mut self.panel;
         for y0 in (0..n).step_by(PANEL_ROWS) {
@@ -274,29 +271,36 @@ impl Propagator {
                 stride: n,
                 width: n,
             };
-            stencil_rows(&self.axis, a, (&self.half_v, n), field.planes(), rows, y0..y0 + width);
+            stencil_rows(op, index_squared, n, field.planes(), rows, y0..y0 + width);
             let (src, dst) = (
                 (&panel.out_re[..], &panel.out_im[..]),
                 (&mut panel.re[..], &mut panel.im[..]),
             );
             transpose_planes(src, n, dst, PANEL_ROWS, width, n);
-            transpose_block(&self.half_v[y0 * n..], n, &mut panel.half_v, PANEL_ROWS, width, n);
+            transpose_block(
+                &index_squared[y0 * n..],
+                n,
+                &mut panel.index_squared,
+                PANEL_ROWS,
+                width,
+                n,
+            );
             // (1 - X) psi* = (1 + Y) psi, then (1 + X) psi* into the right side of the y half.
-            let v = (&panel.half_v[..], PANEL_ROWS);
+            let n2 = &panel.index_squared[..];
             let mut psi = PlanesMut {
                 re: &mut panel.re,
                 im: &mut panel.im,
                 stride: PANEL_ROWS,
                 width,
             };
-            implicit_rows(&self.axis, a, v, &mut psi, (&mut self.factors_re, &mut self.factors_im));
+            implicit_rows(op, n2, PANEL_ROWS, &mut psi, &mut self.factors_re, &mut self.factors_im);
             let out = PlanesMut {
                 re: &mut panel.out_re,
                 im: &mut panel.out_im,
                 stride: PANEL_ROWS,
                 width,
             };
-            stencil_rows(&self.axis, a, v, psi.frozen(), out, 0..n);
+            stencil_rows(op, n2, PANEL_ROWS, psi.frozen(), out, 0..n);
             let (src, dst) = (
                 (&panel.out_re[..], &panel.out_im[..]),
                 (&mut self.rhs.re[y0 * n..], &mut self.rhs.im[y0 * n..]),
@@ -305,29 +309,22 @@ impl Propagator {
         }
         // (1 - Y) psi' = (1 + X) psi*.
         implicit_rows(
-            &self.axis,
-            a,
-            (&self.half_v, n),
+            op,
+            index_squared,
+            n,
             &mut self.rhs.planes_mut(),
-            (&mut self.factors_re, &mut self.factors_im),
+            &mut self.factors_re,
+            &mut self.factors_im,
         );
         std::mem::swap(&mut field.re, &mut self.rhs.re);
         std::mem::swap(&mut field.im, &mut self.rhs.im);
     }
 
-    /// What a lossless step keeps exactly: `sum |(1 + Y) psi|^2 dx^2`, `Y` of the last step's index
-    /// profile.
-    pub fn invariant(&mut self, field: &Field) -> f64 {
-        let a = self.a();
+    /// What a lossless step through `index_squared` keeps exactly: `sum |(1 + Y) psi|^2 dx^2`.
+    pub fn invariant(&mut self, field: &Field, index_squared: &[f64]) -> f64 {
         let n = field.n;
-        stencil_rows(
-            &self.axis,
-            a,
-            (&self.half_v, n),
-            field.planes(),
-            self.rhs.planes_mut(),
-            0..n,
-        );
+        let op = HalfStep::new(&self.axis, self.dz, self.k0, self.n0);
+        stencil_rows(op, index_squared, n, field.planes(), self.rhs.planes_mut(), 0..n);
         self.rhs.norm_sqr() * self.grid.weight()
     }
 
@@ -335,17 +332,37 @@ impl Propagator {
     pub fn power(&self, field: &Field) -> f64 {
         field.norm_sqr() * self.grid.weight()
     }
+}
 
-    /// `a = i dz / (4 k0 n0)`: half a step of the operator's factor `i / (2 k0 n0)`.
-    fn a(&self) -> C64 {
-        C64::new(0.0, self.dz / (4.0 * self.k0 * self.n0))
+/// `a (D + V/2)` along one axis: `a = i dz / (4 k0 n0)` (half a step of the operator's factor
+/// `i / (2 k0 n0)`), `D` the axis's stretched second difference, `V / 2 = half_k2 (n^2 - n0_sq)`.
+#[derive(Debug, Clone, Copy)]
+struct HalfStep<'a> {
+    axis: &'a Axis,
+    a: C64,
+    half_k2: f64,
+    n0_sq: f64,
+}
+
+impl<'a> HalfStep<'a> {
+    /// Half a step `dz` of the operator along `axis` at `k0` and reference index `n0`.
+    fn new(axis: &'a Axis, dz: f64, k0: f64, n0: f64) -> Self {
+        Self {
+            axis,
+            a: C64::new(0.0, dz / (4.0 * k0 * n0)),
+            half_k2: 0.5 * k0 * k0,
+            n0_sq: n0 * n0,
+        }
     }
 
-    fn set_index(&mut self, index_squared: &[f64]) {
-        let (k2, n0_sq) = (self.k0 * self.k0, self.n0 * self.n0);
-        for (v, &n2) in self.half_v.iter_mut().zip(index_squared) {
-            *v = 0.5 * k2 * (n2 - n0_sq);
-        }
+    /// Row `i`'s `[diagonal, lower, upper]` coefficients of `1 + sign a (D + V/2)` and the slope of
+    /// the diagonal's imaginary part in `n^2`: diagonal `d + i slope n^2`.
+    #[inline(always)]
+    fn row(&self, i: usize, sign: f64) -> ([C64; 3], f64) {
+        let a = self.a * sign;
+        let slope = a.im * self.half_k2;
+        let d = C64::new(1.0, -slope * self.n0_sq) + a * self.axis.diag[i];
+        ([d, a * self.axis.lower[i], a * self.axis.upper[i]], slope)
     }
 }
 
@@ -373,101 +390,130 @@ impl<'a> PlanesMut<'a> {
     }
 }
 
-/// Rows `rows` of `input + a (D + V/2) input` into the rows of `out` from 0, `D` acting across
-/// rows (row `i` mixes rows `i - 1`, `i`, `i + 1`), `V/2` per pixel (`half_v` with its row
-/// stride), `a` purely imaginary.
-fn stencil_rows(
-    axis: &Axis,
-    a: C64,
-    (half_v, v_stride): (&[f64], usize),
+multiversion! {
+    /// Rows `rows` of `input + a (D + V/2) input` into the rows of `out` from 0, `D` acting across
+    /// rows (row `i` mixes rows `i - 1`, `i`, `i + 1`), `V/2` per pixel from `index_squared`
+    /// (rows `index_stride` apart).
+    fn stencil_rows(
+        op: HalfStep,
+        index_squared: &[f64],
+        index_stride: usize,
+        input: Planes,
+        out: PlanesMut,
+        rows: std::ops::Range<usize>,
+    ) => stencil_rows_kernel
+}
+
+#[inline(always)]
+fn stencil_rows_kernel<const FMA: bool>(
+    op: HalfStep,
+    index_squared: &[f64],
+    index_stride: usize,
     input: Planes,
     out: PlanesMut,
     rows: std::ops::Range<usize>,
 ) {
-    let n = axis.diag.len();
+    let n = op.axis.diag.len();
     let w = input.width;
     for (o, i) in rows.enumerate() {
-        let (l, u) = (a * axis.lower[i], a * axis.upper[i]);
-        let d = C64::new(1.0, 0.0) + a * axis.diag[i];
-        let v = &half_v[i * v_stride..][..w];
-        let (out_re, out_im) = (&mut out.re[o * out.stride..][..w], &mut out.im[o * out.stride..][..w]);
+        let (coefficients, slope) = op.row(i, 1.0);
+        // The first row's lower and the last row's upper coefficient are zero: any row stands in.
         let at = |j: usize| (&input.re[j * input.stride..][..w], &input.im[j * input.stride..][..w]);
-        let (re, im) = at(i);
-        for x in 0..w {
-            let (cr, ci) = (d.re, d.im + a.im * v[x]);
-            out_re[x] = cr * re[x] - ci * im[x];
-            out_im[x] = cr * im[x] + ci * re[x];
-        }
-        let neighbours = [(i.checked_sub(1), l), ((i + 1 < n).then_some(i + 1), u)];
-        for (j, c) in neighbours {
-            let Some(j) = j else { continue };
-            let (nre, nim) = at(j);
-            for x in 0..w {
-                out_re[x] += c.re * nre[x] - c.im * nim[x];
-                out_im[x] += c.re * nim[x] + c.im * nre[x];
-            }
-        }
+        let ((re, im), (below_re, below_im), (above_re, above_im)) =
+            (at(i), at(i.saturating_sub(1)), at((i + 1).min(n - 1)));
+        let n2 = &index_squared[i * index_stride..][..w];
+        let (out_re, out_im) = (&mut out.re[o * out.stride..][..w], &mut out.im[o * out.stride..][..w]);
+        let planes = [re, im, below_re, below_im, above_re, above_im];
+        stencil_row::<FMA>(coefficients, slope, n2, planes, out_re, out_im);
     }
 }
 
-/// Solves `(1 - a (D + V/2)) psi = field` in place, `D` across rows, by the Thomas algorithm
-/// run for all columns at once: pivot `p_i = 1 - a (d_i + v_i) + a l_i c'_{i-1}`,
-/// `c'_i = -a u_i / p_i`, `g_i = (r_i + a l_i g_{i-1}) / p_i`, then `psi_i = g_i - c'_i psi_{i+1}`.
-/// Column strips narrow enough that a strip's field and factors stay in cache between the
-/// forward and the backward sweep; `factors` holds one strip's `c'`, `[n][STRIP]`.
-fn implicit_rows(
-    axis: &Axis,
-    a: C64,
-    (half_v, v_stride): (&[f64], usize),
-    field: &mut PlanesMut,
-    (factors_re, factors_im): (&mut [f64], &mut [f64]),
+/// One row of [`stencil_rows`]: `out = (d + i slope n^2) psi + l below + u above`. Its slices
+/// arrive as arguments, which the compiler knows not to alias: the loop vectorises.
+#[inline(always)]
+fn stencil_row<const FMA: bool>(
+    [d, l, u]: [C64; 3],
+    slope: f64,
+    n2: &[f64],
+    [re, im, below_re, below_im, above_re, above_im]: [&[f64]; 6],
+    out_re: &mut [f64],
+    out_im: &mut [f64],
 ) {
-    let n = axis.diag.len();
+    let w = out_re.len();
+    let (n2, out_im) = (&n2[..w], &mut out_im[..w]);
+    let (re, im, below_re, below_im, above_re, above_im) = (
+        &re[..w],
+        &im[..w],
+        &below_re[..w],
+        &below_im[..w],
+        &above_re[..w],
+        &above_im[..w],
+    );
+    for x in 0..w {
+        let ci = madd::<FMA>(slope, n2[x], d.im);
+        let mut r = madd::<FMA>(-ci, im[x], d.re * re[x]);
+        r = madd::<FMA>(l.re, below_re[x], madd::<FMA>(-l.im, below_im[x], r));
+        out_re[x] = madd::<FMA>(u.re, above_re[x], madd::<FMA>(-u.im, above_im[x], r));
+        let mut m = madd::<FMA>(ci, re[x], d.re * im[x]);
+        m = madd::<FMA>(l.re, below_im[x], madd::<FMA>(l.im, below_re[x], m));
+        out_im[x] = madd::<FMA>(u.re, above_im[x], madd::<FMA>(u.im, above_re[x], m));
+    }
+}
+
+multiversion! {
+    /// Solves `(1 - a (D + V/2)) psi = field` in place, `D` across rows, by the Thomas algorithm
+    /// run for all columns at once: for the matrix row `(lower, diagonal, upper)`, pivot
+    /// `p_i = diagonal_i - lower_i c'_{i-1}`, `c'_i = upper_i / p_i`,
+    /// `g_i = (r_i - lower_i g_{i-1}) / p_i`, then `psi_i = g_i - c'_i psi_{i+1}`.
+    /// Column strips narrow enough that a strip's field and factors stay in cache between the
+    /// forward and the backward sweep; `factors_re`, `factors_im` hold one strip's `c'`, `[n][STRIP]`.
+    fn implicit_rows(
+        op: HalfStep,
+        index_squared: &[f64],
+        index_stride: usize,
+        field: &mut PlanesMut,
+        factors_re: &mut [f64],
+        factors_im: &mut [f64],
+    ) => implicit_rows_kernel
+}
+
+#[inline(always)]
+fn implicit_rows_kernel<const FMA: bool>(
+    op: HalfStep,
+    index_squared: &[f64],
+    index_stride: usize,
+    field: &mut PlanesMut,
+    factors_re: &mut [f64],
+    factors_im: &mut [f64],
+) {
+    let n = op.axis.diag.len();
     let stride = field.stride;
+    let zeros = [0.0; STRIP];
     for first in (0..field.width).step_by(STRIP) {
         let width = STRIP.min(field.width - first);
         for i in 0..n {
-            let (l, u) = (a * axis.lower[i], -a * axis.upper[i]);
-            let d = C64::new(1.0, 0.0) - a * axis.diag[i];
+            let (coefficients, slope) = op.row(i, -1.0);
             let start = i * stride + first;
-            let v = &half_v[i * v_stride + first..][..width];
+            let n2 = &index_squared[i * index_stride + first..][..width];
             let (prev_c, cur_c) = factors_re.split_at_mut(i * STRIP);
             let (prev_ci, cur_ci) = factors_im.split_at_mut(i * STRIP);
             let (cr, ci) = (&mut cur_c[..width], &mut cur_ci[..width]);
             let (prev, cur) = field.re.split_at_mut(start);
             let (prev_im, cur_im) = field.im.split_at_mut(start);
             let (re, im) = (&mut cur[..width], &mut cur_im[..width]);
-            // pivot = d - a v + l c'_{i-1}; right side r + l g_{i-1} (no previous row at i = 0).
-            if i == 0 {
-                for x in 0..width {
-                    let (pr, pi) = (d.re, d.im - a.im * v[x]);
-                    let scale = 1.0 / (pr * pr + pi * pi);
-                    let (inv_r, inv_i) = (pr * scale, -pi * scale);
-                    cr[x] = u.re * inv_r - u.im * inv_i;
-                    ci[x] = u.re * inv_i + u.im * inv_r;
-                    let (r, m) = (re[x], im[x]);
-                    re[x] = r * inv_r - m * inv_i;
-                    im[x] = r * inv_i + m * inv_r;
-                }
-                continue;
-            }
-            let (qr, qi) = (
-                &prev_c[(i - 1) * STRIP..][..width],
-                &prev_ci[(i - 1) * STRIP..][..width],
-            );
-            let (gr, gi) = (&prev[start - stride..][..width], &prev_im[start - stride..][..width]);
-            for x in 0..width {
-                let pr = d.re + l.re * qr[x] - l.im * qi[x];
-                let pi = d.im - a.im * v[x] + l.re * qi[x] + l.im * qr[x];
-                let r = re[x] + l.re * gr[x] - l.im * gi[x];
-                let m = im[x] + l.re * gi[x] + l.im * gr[x];
-                let scale = 1.0 / (pr * pr + pi * pi);
-                let (inv_r, inv_i) = (pr * scale, -pi * scale);
-                cr[x] = u.re * inv_r - u.im * inv_i;
-                ci[x] = u.re * inv_i + u.im * inv_r;
-                re[x] = r * inv_r - m * inv_i;
-                im[x] = r * inv_i + m * inv_r;
-            }
+            // The first row's lower coefficient is zero: zeros stand in for its previous row.
+            let ((qr, qi), (gr, gi)) = if i == 0 {
+                ((&zeros[..width], &zeros[..width]), (&zeros[..width], &zeros[..width]))
+            } else {
+                (
+                    (
+                        &prev_c[(i - 1) * STRIP..][..width],
+                        &prev_ci[(i - 1) * STRIP..][..width],
+                    ),
+                    (&prev[start - stride..][..width], &prev_im[start - stride..][..width]),
+                )
+            };
+            forward_row::<FMA>(coefficients, slope, n2, [qr, qi, gr, gi], [cr, ci], re, im);
         }
         for i in (0..n.saturating_sub(1)).rev() {
             let start = i * stride + first;
@@ -476,10 +522,49 @@ fn implicit_rows(
             let (re, im) = (&mut cur[start..start + width], &mut cur_im[start..start + width]);
             let (nre, nim) = (&next[..width], &next_im[..width]);
             let (cr, ci) = (&factors_re[i * STRIP..][..width], &factors_im[i * STRIP..][..width]);
-            for x in 0..width {
-                re[x] -= cr[x] * nre[x] - ci[x] * nim[x];
-                im[x] -= cr[x] * nim[x] + ci[x] * nre[x];
-            }
+            backward_row::<FMA>([cr, ci], [nre, nim], re, im);
         }
+    }
+}
+
+/// One row of the forward sweep of [`implicit_rows`], whose matrix row has diagonal
+/// `d + i slope n^2` and off-diagonals `lower`, `u`: from the previous row's factors `q` and
+/// solution `g`, this row's factors `c'` and solution.
+#[inline(always)]
+fn forward_row<const FMA: bool>(
+    [d, lower, u]: [C64; 3],
+    slope: f64,
+    n2: &[f64],
+    [qr, qi, gr, gi]: [&[f64]; 4],
+    [cr, ci]: [&mut [f64]; 2],
+    re: &mut [f64],
+    im: &mut [f64],
+) {
+    let w = re.len();
+    let (n2, qr, qi, gr, gi) = (&n2[..w], &qr[..w], &qi[..w], &gr[..w], &gi[..w]);
+    let (cr, ci, im) = (&mut cr[..w], &mut ci[..w], &mut im[..w]);
+    let l = -lower;
+    for x in 0..w {
+        let pr = madd::<FMA>(l.re, qr[x], madd::<FMA>(-l.im, qi[x], d.re));
+        let pi = madd::<FMA>(l.re, qi[x], madd::<FMA>(l.im, qr[x], madd::<FMA>(slope, n2[x], d.im)));
+        let r = madd::<FMA>(l.re, gr[x], madd::<FMA>(-l.im, gi[x], re[x]));
+        let m = madd::<FMA>(l.re, gi[x], madd::<FMA>(l.im, gr[x], im[x]));
+        let scale = 1.0 / madd::<FMA>(pr, pr, pi * pi);
+        let (inv_r, inv_i) = (pr * scale, -pi * scale);
+        cr[x] = madd::<FMA>(u.re, inv_r, -(u.im * inv_i));
+        ci[x] = madd::<FMA>(u.re, inv_i, u.im * inv_r);
+        re[x] = madd::<FMA>(r, inv_r, -(m * inv_i));
+        im[x] = madd::<FMA>(r, inv_i, m * inv_r);
+    }
+}
+
+/// One row of the backward sweep of [`implicit_rows`]: `psi -= c' psi_next`.
+#[inline(always)]
+fn backward_row<const FMA: bool>([cr, ci]: [&[f64]; 2], [nre, nim]: [&[f64]; 2], re: &mut [f64], im: &mut [f64]) {
+    let w = re.len();
+    let (cr, ci, nre, nim, im) = (&cr[..w], &ci[..w], &nre[..w], &nim[..w], &mut im[..w]);
+    for x in 0..w {
+        re[x] = madd::<FMA>(-cr[x], nre[x], madd::<FMA>(ci[x], nim[x], re[x]));
+        im[x] = madd::<FMA>(-cr[x], nim[x], madd::<FMA>(-ci[x], nre[x], im[x]));
     }
 }

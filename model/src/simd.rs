@@ -57,6 +57,19 @@ impl Lane {
     }
 }
 
+/// `sum v^2` in eight partial sums, one a lane: a vector loop, not one chain of dependent adds.
+pub fn sum_of_squares(values: &[f64]) -> f64 {
+    let chunks = values.chunks_exact(LANES);
+    let tail: f64 = chunks.remainder().iter().map(|v| v * v).sum();
+    let mut lanes = [0.0; LANES];
+    for chunk in chunks {
+        for l in 0..LANES {
+            lanes[l] += chunk[l] * chunk[l];
+        }
+    }
+    lanes.iter().sum::<f64>() + tail
+}
+
 /// Hints the processor to bring the cache line of `slice[index]` into the first-level cache, for
 /// streams that cross more page boundaries than the hardware prefetchers follow; nothing when
 /// `index` is past the end. A hint: it never faults and changes no result.
@@ -102,3 +115,23 @@ macro_rules! multiversion {
 }
 
 pub use crate::multiversion;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The lane sums equal the plain sum to rounding, for lengths with and without a tail.
+    #[test]
+    fn sum_of_squares_is_the_sum_of_squares() {
+        for len in [0, 1, 7, 8, 9, 63, 1000] {
+            let values: Vec<f64> = (0..len).map(|i| ((i * 37 % 11) as f64 - 5.0) * 0.25).collect();
+            let plain: f64 = values.iter().map(|v| v * v).sum();
+            let lanes = sum_of_squares(&values);
+            assert!(
+                (lanes - plain).abs() <= 1e-14 * plain.max(1.0),
+                "{len}: {lanes} vs {plain}"
+            );
+        }
+        assert_eq!(sum_of_squares(&[3.0, 4.0]), 25.0);
+    }
+}

@@ -135,11 +135,11 @@ fn power_is_conserved_without_absorbing_layers() {
     for _ in 0..20 {
         prop.step(&mut field, &n2);
     }
-    let (i1, p1) = (prop.invariant(&field), prop.power(&field));
+    let (i1, p1) = (prop.invariant(&field, &n2), prop.power(&field));
     for _ in 20..200 {
         prop.step(&mut field, &n2);
     }
-    let (i2, p2) = (prop.invariant(&field), prop.power(&field));
+    let (i2, p2) = (prop.invariant(&field, &n2), prop.power(&field));
     assert!(
         (i2 / i1 - 1.0).abs() < 1e-12,
         "invariant changed by {:e}",
