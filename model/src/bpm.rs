@@ -13,7 +13,8 @@
 //! `s = 1 + i sigma (depth / width)^2` over the outer cells of each side.
 //!
 //! Fields are stored as separate real and imaginary planes, row-major `[y][x]`; the x half runs on
-//! panels of rows transposed into the cache, so every sweep is a vector operation over whole rows.
+//! panels of rows transposed into the cache, so every sweep is a vector operation over whole rows,
+//! compiled for AVX-512 or AVX2 + FMA when the processor has them ([`multiversion!`]).
 
 use num_complex::Complex64 as C64;
 

@@ -97,14 +97,16 @@ fn lp01_index() -> f64 {
 
 /// On the paper's grid the LP01 mode stays itself (overlap >= 0.999 after 10 mm, reference index
 /// at the mode). Its phase advance gives the LP solver's effective index to the accuracy of the
-/// second-order transverse differences: 1e-4 at 1 um, and at least three times closer at 0.5 um.
+/// grid's own LP01 mode: 4.0e-5 at 1 um, where the 2.2 um core is 4.4 pixels across (the discrete
+/// operator's eigenvalue, computed apart, is off by as much, with fourth-order differences too:
+/// the sampled core, not the differences, limits it), and within the 1e-5 at 0.5 um.
 #[test]
 fn fundamental_mode_propagates_unchanged_at_its_effective_index() {
     let neff = lp01_index();
     let (n_paper, overlap_paper) = propagate_mode(&BpmSettings::default(), neff);
     assert!(overlap_paper >= 0.999, "overlap after 10 mm: {overlap_paper}");
     let error_1um = (n_paper - neff).abs();
-    assert!(error_1um < 1e-4, "BPM {n_paper} vs LP solver {neff}");
+    assert!(error_1um < 5e-5, "BPM {n_paper} vs LP solver {neff}");
     let fine = BpmSettings {
         dx_um: 0.5,
         width_um: 96.0,
@@ -113,15 +115,14 @@ fn fundamental_mode_propagates_unchanged_at_its_effective_index() {
     let (n_fine, _) = propagate_mode(&fine, neff);
     let error_half = (n_fine - neff).abs();
     assert!(
-        error_half < error_1um / 3.0,
+        error_half < 1e-5 && error_half < error_1um / 3.0,
         "no second-order convergence: {error_1um:e} at 1 um, {error_half:e} at 0.5 um"
     );
 }
 
-/// Without absorbing layers the step keeps `|(1 + Y) psi|` to rounding, and a guided mode's power,
-/// once the launch transient has passed (1 mm), stays constant.
+/// Without absorbing layers the step keeps `|(1 + Y) psi|` to rounding, whatever the field does.
 #[test]
-fn power_is_conserved_without_absorbing_layers() {
+fn the_step_keeps_its_invariant_without_absorbing_layers() {
     let settings = BpmSettings {
         pml_strength: 0.0,
         ..BpmSettings::default()
@@ -132,24 +133,54 @@ fn power_is_conserved_without_absorbing_layers() {
     let mut n2 = vec![0.0; grid.len()];
     geometry.index_squared(&grid, 0.0, &mut n2);
     let (mut field, _) = lp01(&grid);
-    for _ in 0..20 {
+    let i1 = prop.invariant(&field, &n2);
+    for _ in 0..200 {
         prop.step(&mut field, &n2);
     }
-    let (i1, p1) = (prop.invariant(&field, &n2), prop.power(&field));
-    for _ in 20..200 {
-        prop.step(&mut field, &n2);
-    }
-    let (i2, p2) = (prop.invariant(&field, &n2), prop.power(&field));
+    let i2 = prop.invariant(&field, &n2);
     assert!(
         (i2 / i1 - 1.0).abs() < 1e-12,
         "invariant changed by {:e}",
         i2 / i1 - 1.0
     );
-    assert!(
-        (p2 / p1 - 1.0).abs() < 1e-4,
-        "power changed by {:e} over 10 mm",
-        p2 / p1 - 1.0
-    );
+}
+
+/// Largest change of a guided mode's power over 10 mm, once 12 mm have carried what the launch
+/// radiates into the PML of a 64 um window (where the PML begins, 24 um from the core, the mode's
+/// power density is 9e-9 of its peak).
+fn guided_power_change(dz_um: f64) -> f64 {
+    let settings = BpmSettings {
+        dz_um,
+        width_um: 64.0,
+        ..BpmSettings::default()
+    };
+    let geometry = straight_fibre();
+    let mut prop = Propagator::new(&settings, 1.55, lp01_index()).unwrap();
+    let grid = prop.grid().clone();
+    let mut n2 = vec![0.0; grid.len()];
+    geometry.index_squared(&grid, 0.0, &mut n2);
+    let (mut field, _) = lp01(&grid);
+    for _ in 0..(12_000.0 / dz_um) as usize {
+        prop.step(&mut field, &n2);
+    }
+    let p1 = prop.power(&field);
+    let mut worst = 0.0f64;
+    for _ in 0..(10_000.0 / dz_um) as usize {
+        prop.step(&mut field, &n2);
+        worst = worst.max((prop.power(&field) / p1 - 1.0).abs());
+    }
+    worst
+}
+
+/// Power is conserved in a lossless guide away from the boundary: to 1e-6 over 10 mm at
+/// dz = 12.5 um (measured 2.9e-7), and to 1e-5 at the paper's 50 um (6.7e-6), where the
+/// Peaceman-Rachford split keeps its invariant, not the power, to O(dz^2).
+#[test]
+fn guided_power_is_conserved_away_from_the_boundary() {
+    let (at_50, at_12) = (guided_power_change(50.0), guided_power_change(12.5));
+    assert!(at_12 < 1e-6, "power changed by {at_12:e} over 10 mm at dz = 12.5 um");
+    assert!(at_50 < 1e-5, "power changed by {at_50:e} over 10 mm at dz = 50 um");
+    assert!(at_12 < at_50 / 4.0, "no convergence in dz: {at_50:e} then {at_12:e}");
 }
 
 #[test]

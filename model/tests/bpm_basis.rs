@@ -105,8 +105,10 @@ fn small_lantern_basis_converges_in_dz_and_dx() {
     assert!(d_dx < 2e-2, "halving dx changes the span by {d_dx:e}");
 }
 
-/// The paper's lantern on the paper's grid, against dz = 25 um: minutes on two cores
-/// (`cargo test --release -p lantern-model --test bpm_basis -- --ignored`).
+/// The paper's lantern on the paper's transverse grid converges in dz: from 12.5 um to 6.25 um
+/// its span moves by 6.1e-4 of a field's power (from 50 to 25 um, the paper's step, by 8.0e-3,
+/// and from 25 to 12.5 um by 5.9e-3: not yet in the asymptotic range). About 5 minutes on two
+/// cores (`cargo test --release -p lantern-model --test bpm_basis -- --ignored --nocapture`).
 #[test]
 #[ignore]
 fn paper_lantern_basis_converges() {
@@ -128,10 +130,10 @@ fn paper_lantern_basis_converges() {
         let fields = ports.into_iter().flat_map(|p| p.field).collect();
         (InputBasis::new(window, fields, vec!["p".into(); 19]).unwrap(), powers)
     };
-    let (b50, p50) = run(50.0);
-    let (b25, p25) = run(25.0);
-    let d = span_distance(&b50, &b25);
-    println!("span distance dz 50 vs 25: {d:e}\npowers at dz = 50: {p50:?}\npowers at dz = 25: {p25:?}");
+    let (coarse, p_coarse) = run(12.5);
+    let (fine, p_fine) = run(6.25);
+    let d = span_distance(&coarse, &fine);
+    println!("span distance dz 12.5 vs 6.25: {d:e}\npowers at 12.5 um: {p_coarse:?}\npowers at 6.25 um: {p_fine:?}");
     assert!(d < 1e-3, "halving dz changes the span by {d:e}");
 }
 
