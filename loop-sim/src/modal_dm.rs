@@ -7,8 +7,8 @@
 //! `sum_j c_j Z_j = sum_m Re[(a_m(rho) - i b_m(rho)) (rho e^{i theta})^m]` with `a_m`, `b_m` the
 //! commanded combinations of the Jacobi polynomials `P_k^(0,m)(2 rho^2 - 1)` of
 //! `R_n^m(rho) = rho^m P_k^(0,m)(2 rho^2 - 1)`, `k = (n - m) / 2` (Abramowitz & Stegun 22.7.1),
-//! summed by their three-term recurrence. A frame costs about 150 recurrence steps a pixel from
-//! registers and the first-level cache, instead of reading 300 stored mode maps.
+//! summed by their three-term recurrence. For 300 modes a frame costs about 170 recurrence steps
+//! a pixel, from vector registers, instead of reading 300 stored mode maps.
 
 use lantern_model::simd::madd;
 use lantern_model::zernike::noll_to_nm;

@@ -53,14 +53,19 @@ fn overlap(a: &Field, b: &Field) -> C64 {
         .sum()
 }
 
+/// A propagator through the straight fibre at reference index `n0`, the fibre's `n^2` and its LP01
+/// mode sampled on the grid.
+fn launched_fibre(settings: &BpmSettings, n0: f64) -> (Propagator, Vec<f64>, Field) {
+    let prop = Propagator::new(settings, 1.55, n0).unwrap();
+    let mut n2 = vec![0.0; prop.grid().len()];
+    straight_fibre().index_squared(prop.grid(), 0.0, &mut n2);
+    let (mode, _) = lp01(prop.grid());
+    (prop, n2, mode)
+}
+
 /// `(neff from the phase advance, overlap with the launched mode)` after 10 mm.
 fn propagate_mode(settings: &BpmSettings, n0: f64) -> (f64, f64) {
-    let geometry = straight_fibre();
-    let mut prop = Propagator::new(settings, 1.55, n0).unwrap();
-    let grid = prop.grid().clone();
-    let mut n2 = vec![0.0; grid.len()];
-    geometry.index_squared(&grid, 0.0, &mut n2);
-    let (mode, _) = lp01(&grid);
+    let (mut prop, n2, mode) = launched_fibre(settings, n0);
     let mut field = mode.clone();
     let steps = (10_000.0 / settings.dz_um) as usize;
     // Unwrapped phase of <mode, psi> over the second half (after the launch transient).
@@ -127,12 +132,7 @@ fn the_step_keeps_its_invariant_without_absorbing_layers() {
         pml_strength: 0.0,
         ..BpmSettings::default()
     };
-    let geometry = straight_fibre();
-    let mut prop = Propagator::new(&settings, 1.55, lp01_index()).unwrap();
-    let grid = prop.grid().clone();
-    let mut n2 = vec![0.0; grid.len()];
-    geometry.index_squared(&grid, 0.0, &mut n2);
-    let (mut field, _) = lp01(&grid);
+    let (mut prop, n2, mut field) = launched_fibre(&settings, lp01_index());
     let i1 = prop.invariant(&field, &n2);
     for _ in 0..200 {
         prop.step(&mut field, &n2);
@@ -154,12 +154,7 @@ fn guided_power_change(dz_um: f64) -> f64 {
         width_um: 64.0,
         ..BpmSettings::default()
     };
-    let geometry = straight_fibre();
-    let mut prop = Propagator::new(&settings, 1.55, lp01_index()).unwrap();
-    let grid = prop.grid().clone();
-    let mut n2 = vec![0.0; grid.len()];
-    geometry.index_squared(&grid, 0.0, &mut n2);
-    let (mut field, _) = lp01(&grid);
+    let (mut prop, n2, mut field) = launched_fibre(&settings, lp01_index());
     for _ in 0..(12_000.0 / dz_um) as usize {
         prop.step(&mut field, &n2);
     }
