@@ -45,7 +45,8 @@ pub struct ModalDm {
     /// Start of each azimuthal order's pairs `(m, k = 0, 1, ..)` in `recurrence`; one past the
     /// last order at the end.
     order_starts: Vec<usize>,
-    /// `[alpha, gamma, delta]` of `P_k = (alpha x + gamma) P_{k-1} - delta P_{k-2}`.
+    /// `[alpha, gamma, delta]` of `P_k = (alpha x + gamma) P_{k-1} - delta P_{k-2}` (at `k = 0`,
+    /// `P_0 = 1`, the entry only keeps the table aligned).
     recurrence: Vec<[f64; 3]>,
     /// Per active pixel, padded to whole blocks: `x = 2 rho^2 - 1` and `rho e^{i theta}`.
     x: Vec<f64>,
@@ -136,14 +137,16 @@ impl ModalDm {
         }
         let (cosine, sine) = coefficients.split_at(pairs);
         // Each azimuthal order's recurrence runs up to its highest commanded radial order.
-        let last = self
+        let pairs = self
             .order_starts
             .windows(2)
-            .map(|w| (w[0]..w[1]).rev().find(|&q| cosine[q] != 0.0 || sine[q] != 0.0))
+            .map(|w| {
+                let last = (w[0]..w[1]).rev().find(|&q| cosine[q] != 0.0 || sine[q] != 0.0);
+                last.map(|last| w[0]..=last)
+            })
             .collect();
         let orders = Orders {
-            starts: &self.order_starts,
-            last,
+            pairs,
             recurrence: &self.recurrence,
             cosine,
             sine,
@@ -163,9 +166,9 @@ impl ModalDm {
 
 /// The recurrence table and one frame's coefficients, by azimuthal order.
 struct Orders<'a> {
-    starts: &'a [usize],
-    /// Each order's last pair with a commanded coefficient (`None`: the order is not commanded).
-    last: Vec<Option<usize>>,
+    /// Each order's pairs `(m, 0) ..= (m, k)` up to its last commanded one (`None`: the order is
+    /// not commanded).
+    pairs: Vec<Option<std::ops::RangeInclusive<usize>>>,
     recurrence: &'a [[f64; 3]],
     cosine: &'a [f64],
     sine: &'a [f64],
@@ -178,6 +181,7 @@ lantern_model::multiversion! {
 
 #[inline(always)]
 fn phase_blocks_kernel<const FMA: bool>(orders: &Orders, [x, z_re, z_im]: [&[f64]; 3], out: &mut [f64]) {
+    debug_assert_eq!(out.len() % BLOCK, 0, "pixels come padded to whole blocks");
     for (b, out) in out.chunks_exact_mut(BLOCK).enumerate() {
         let at = b * BLOCK..(b + 1) * BLOCK;
         block_phase::<FMA>(orders, [&x[at.clone()], &z_re[at.clone()], &z_im[at]], out);
@@ -192,9 +196,9 @@ fn block_phase<const FMA: bool>(orders: &Orders, [x, z_re, z_im]: [&[f64]; 3], o
     let mut total = [0.0; BLOCK];
     let (mut p, mut p_prev) = ([0.0; BLOCK], [0.0; BLOCK]);
     let (mut sum_cos, mut sum_sin) = ([0.0; BLOCK], [0.0; BLOCK]);
-    for (m, last) in orders.last.iter().enumerate() {
-        if let &Some(last) = last {
-            let first = orders.starts[m];
+    for pairs in &orders.pairs {
+        if let Some(pairs) = pairs {
+            let (first, last) = (*pairs.start(), *pairs.end());
             p.fill(1.0);
             p_prev.fill(0.0);
             sum_cos.fill(orders.cosine[first]);

@@ -260,8 +260,10 @@ impl Propagator {
     /// `(1 - X) psi* = (1 + Y) psi` and the product `(1 + X) psi*` happen there, and only the
     /// last goes back to a plane, the right side of the y half's solve.
     pub fn step(&mut self, field: &mut Field, index_squared: &[f64]) {
+        let n = self.grid.nx;
+        assert_eq!(field.n, n, "BPM field: {} pixels across on a grid of {n}", field.n);
+        assert_eq!(index_squared.len(), n * n, "BPM index profile: {n} x {n} values");
         let op = HalfStep::new(&self.axis, self.dz, self.k0, self.n0);
-        let n = field.n;
         let panel = &mut self.panel;
         for y0 in (0..n).step_by(PANEL_ROWS) {
             let width = PANEL_ROWS.min(n - y0);
