@@ -68,7 +68,7 @@ enum Command {
         /// Frames of each closed-loop run (the paper's 1000 at 800 Hz).
         #[arg(long, default_value_t = 1000)]
         loop_frames: usize,
-        /// D/r0 values of the closed loop.
+        /// D/r0 values of the closed loop, at 500 nm (the reference of the paper's code; the scenario's `r0_wavelength_m`).
         #[arg(long, value_delimiter = ',', default_value = "8,16,32,64")]
         loop_dr0: Vec<f64>,
         /// Iterations of the design search (default: the shipped study's).

@@ -21,7 +21,10 @@
 //! intensities the model at the reconstructed `l` misses by more than `lantern_misfit_max` (beyond
 //! the photon noise) ignores the lantern too; it catches the estimates that stay near the
 //! pyramid's yet are biased by a residual the lantern's few modes cannot describe.
-//! `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`.
+//! `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`. The reconstructors read the
+//! ports normalised to the model's unaberrated flux ([`LanternWfs::signal`]): without it the
+//! residual's halo, which lowers every port alike, biases every reconstructor, and the guards can
+//! only switch the lantern off.
 
 use std::time::Instant;
 
@@ -309,7 +312,7 @@ impl AoSystem {
             {
                 let intensities = self.lantern.measure(&field, photon_draws.as_mut());
                 lap(&mut t.lantern, &mut clock);
-                let estimate = reconstructor.reconstruct(&intensities)?;
+                let estimate = reconstructor.reconstruct(&self.lantern.signal(&intensities))?;
                 let misfit = self.lantern.misfit(&estimate, &intensities);
                 misfit_sum += misfit;
                 misfit_frames += 1;

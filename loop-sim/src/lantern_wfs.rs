@@ -6,6 +6,14 @@
 //! the model's modal coefficients; [`LanternWfs::to_dm`] maps them onto the DM's Zernike modes
 //! by least squares on the model's pupil, so a fitted or BPM model with any mode set drives the
 //! same mirror.
+//!
+//! The reconstructors read the ports scaled to the unaberrated model's total flux
+//! ([`LanternWfs::signal`]). Behind the pyramid the residual's high orders scatter light beyond the
+//! lantern's few guided modes: that lowers every port by about the same factor (30 % at the
+//! paper's D/r0 = 64), a drop that no sensed-mode aberration of the model makes, and which every
+//! reconstructor would otherwise read as 0.1 to 0.2 rad of static low-order aberration for the loop
+//! to write onto the DM. A real lantern divides by its total flux for the same reason (and for the
+//! star's brightness); the sensed modes' own flux change is second order in their amplitude.
 
 use lantern_model::dense::{Regularisation, regularised_pseudo_inverse};
 use lantern_model::zernike::ZernikeBasis;
@@ -36,6 +44,9 @@ pub struct LanternWfs {
     /// Photons per frame entering the lantern's focal plane and the seed of their draws; `None`:
     /// noise-free intensities (the paper's loop).
     photon_noise: Option<(f64, u64)>,
+    /// The unaberrated model's total port flux, to which [`Self::signal`] scales the ports;
+    /// `None`: the raw intensities (the paper's loop).
+    flux_reference: Option<f64>,
 }
 
 impl LanternWfs {
@@ -87,13 +98,38 @@ impl LanternWfs {
             .collect();
         let to_dm = mode_map(&model, &active, pupil.spec.diameter_m, dm)?;
         Ok(Self {
-            model,
             binning,
             active,
             to_ports_active,
             to_dm,
             photon_noise: None,
+            flux_reference: Some(model_flat_flux(&model)),
+            model,
         })
+    }
+
+    /// Whether the reconstructors read the ports scaled to the unaberrated model's total flux
+    /// (the default) or the raw intensities (the paper's loop).
+    pub fn with_flux_normalisation(mut self, normalised: bool) -> Self {
+        self.flux_reference = normalised.then(|| model_flat_flux(&self.model));
+        self
+    }
+
+    /// The factor [`Self::signal`] applies to the `measured` ports: the unaberrated model's total
+    /// flux over theirs (1 when not normalised, or when no light reached the ports).
+    fn flux_scale(&self, measured: &[f64]) -> f64 {
+        let total: f64 = measured.iter().sum();
+        match self.flux_reference {
+            Some(reference) if total > 0.0 => reference / total,
+            _ => 1.0,
+        }
+    }
+
+    /// What the reconstructors read: the `measured` ports scaled to the unaberrated model's total
+    /// flux (module doc), or as measured without flux normalisation.
+    pub fn signal(&self, measured: &[f64]) -> Vec<f64> {
+        let scale = self.flux_scale(measured);
+        measured.iter().map(|y| y * scale).collect()
     }
 
     /// Port counts drawn from Poisson laws of mean `photons x intensity` each frame (from `seed`),
@@ -112,10 +148,12 @@ impl LanternWfs {
 
     /// How far the model at `coefficients` is from the `measured` port intensities `y`, beyond
     /// their photon noise: `sqrt(max(0, |I - y|^2 - sum I / N_ph) / |y|^2)` with `I` the modelled
-    /// intensities (Poisson counts over `N_ph` photons have variance `I / N_ph` a port; no noise
-    /// term when the ports are noise free).
+    /// intensities, at the measured total flux when the signal is flux-normalised (Poisson counts
+    /// over `N_ph` photons have variance `I / N_ph` a port; no noise term when the ports are noise
+    /// free).
     pub fn misfit(&self, coefficients: &[f64], measured: &[f64]) -> f64 {
-        let modelled = self.model.intensities(coefficients);
+        let scale = self.flux_scale(measured);
+        let modelled: Vec<f64> = self.model.intensities(coefficients).iter().map(|m| m / scale).collect();
         let (gap, norm) = modelled
             .iter()
             .zip(measured)
@@ -176,6 +214,11 @@ impl LanternWfs {
             .filter(|&k| self.to_dm[k * m..(k + 1) * m].iter().any(|v| v.abs() > 1e-3))
             .collect()
     }
+}
+
+/// The total port flux of `model`'s unaberrated pupil.
+fn model_flat_flux(model: &LanternModel) -> f64 {
+    model.intensities(&vec![0.0; model.n_modes()]).iter().sum()
 }
 
 /// Mean of each `b x b` block of an `n x n` field.

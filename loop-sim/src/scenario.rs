@@ -19,8 +19,12 @@ use crate::turbulence::ScreenSpec;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TurbulenceSpec {
-    /// `D / r0` at the sensing wavelength, one run per value.
+    /// `D / r0` at `r0_wavelength_m`, one run per value.
     pub d_over_r0: Vec<f64>,
+    /// The wavelength at which `d_over_r0` is given. The paper's code gives r0 to hcipy's
+    /// `Cn_squared_from_fried_parameter`, whose reference is 500 nm; the telescope's wavelength
+    /// gives `D / r0` at the sensing wavelength.
+    pub r0_wavelength_m: f64,
     pub outer_scale_m: f64,
     pub wind_speed_m_per_s: f64,
     /// Direction the screen moves, from +x towards +y.
@@ -31,6 +35,7 @@ impl Default for TurbulenceSpec {
     fn default() -> Self {
         Self {
             d_over_r0: vec![8.0, 16.0, 32.0, 64.0],
+            r0_wavelength_m: 500e-9,
             outer_scale_m: 50.0,
             wind_speed_m_per_s: 10.0,
             wind_direction_deg: 0.0,
@@ -39,14 +44,28 @@ impl Default for TurbulenceSpec {
 }
 
 impl TurbulenceSpec {
-    /// The phase screen of one `D / r0` on the pupil.
-    pub fn screen(&self, telescope: &TelescopeSpec, d_over_r0: f64) -> Result<ScreenSpec> {
+    /// `D / r0` at the telescope's (sensing) wavelength for `d_over_r0` given at
+    /// `r0_wavelength_m`: r0 grows as `lambda^(6/5)` (Fried 1966; `r0^(-5/3) = 0.423 k^2 int Cn^2`).
+    pub fn d_over_r0_at_sensing(&self, telescope: &TelescopeSpec, d_over_r0: f64) -> Result<f64> {
         require_positive("turbulence", "d_over_r0", d_over_r0, "a positive number")?;
+        require_positive(
+            "turbulence",
+            "r0_wavelength_m",
+            self.r0_wavelength_m,
+            "a positive wavelength",
+        )?;
+        Ok(d_over_r0 * (self.r0_wavelength_m / telescope.wavelength_m).powf(6.0 / 5.0))
+    }
+
+    /// The phase screen of one `D / r0` (at `r0_wavelength_m`) on the pupil, in radians at the
+    /// telescope's wavelength.
+    pub fn screen(&self, telescope: &TelescopeSpec, d_over_r0: f64) -> Result<ScreenSpec> {
+        let sensing = self.d_over_r0_at_sensing(telescope, d_over_r0)?;
         let direction = self.wind_direction_deg.to_radians();
         Ok(ScreenSpec {
             pixels: telescope.pupil_pixels,
             pixel_m: telescope.diameter_m / telescope.pupil_pixels as f64,
-            r0_m: telescope.diameter_m / d_over_r0,
+            r0_m: telescope.diameter_m / sensing,
             outer_scale_m: self.outer_scale_m,
             velocity_m_per_s: [
                 self.wind_speed_m_per_s * direction.cos(),
@@ -86,6 +105,9 @@ pub struct LanternSpec {
     /// Photons per frame entering the lantern's focal plane, Poisson noise on its ports; none:
     /// noise free, as the paper.
     pub photons: Option<f64>,
+    /// Scale the ports to the unaberrated model's total flux before reconstruction (a departure
+    /// from the paper, `LanternWfs::signal`); false: the raw intensities, as the paper.
+    pub normalise_flux: bool,
 }
 
 impl Default for LanternSpec {
@@ -96,6 +118,7 @@ impl Default for LanternSpec {
             seed: 1,
             network: None,
             photons: None,
+            normalise_flux: true,
         }
     }
 }

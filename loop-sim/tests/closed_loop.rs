@@ -11,7 +11,7 @@ use lantern_loop::pyramid_calibration::{PyramidCalibrationSpec, PyramidReconstru
 use lantern_loop::scenario::{NcpaSpec, TurbulenceSpec};
 use lantern_loop::turbulence::InfinitePhaseScreen;
 use lantern_model::ideal_lantern::IdealLanternSpec;
-use lantern_model::{Injection, LanternModel, LanternOptics};
+use lantern_model::{Injection, LanternModel, LanternOptics, Reconstructor};
 
 const PUPIL: usize = 40;
 const FOCUS: usize = 2; // DM mode index of Noll 4.
@@ -34,6 +34,10 @@ fn ideal_lantern_of_seed(pixels: usize, seed: u64) -> LanternModel {
 }
 
 fn system() -> AoSystem {
+    system_normalising_flux(true)
+}
+
+fn system_normalising_flux(normalised: bool) -> AoSystem {
     let telescope = TelescopeSpec {
         pupil_pixels: PUPIL,
         ..TelescopeSpec::default()
@@ -50,13 +54,20 @@ fn system() -> AoSystem {
     .unwrap();
     let reconstructor =
         PyramidReconstructor::calibrate(&pupil, &dm, &pyramid, PyramidCalibrationSpec::default(), &|| ()).unwrap();
-    let lantern = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm).unwrap();
+    let lantern = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm)
+        .unwrap()
+        .with_flux_normalisation(normalised);
     let ncpa = NcpaSpec::default().phase(&pupil).unwrap();
     AoSystem::new(pupil, dm, pyramid, reconstructor, lantern, ncpa).unwrap()
 }
 
+/// A screen of `d_over_r0` at the sensing wavelength.
 fn screen(system: &AoSystem, d_over_r0: f64) -> InfinitePhaseScreen {
-    let spec = TurbulenceSpec::default().screen(&system.pupil.spec, d_over_r0).unwrap();
+    let turbulence = TurbulenceSpec {
+        r0_wavelength_m: system.pupil.spec.wavelength_m,
+        ..TurbulenceSpec::default()
+    };
+    let spec = turbulence.screen(&system.pupil.spec, d_over_r0).unwrap();
     InfinitePhaseScreen::new(&spec, 7).unwrap()
 }
 
@@ -219,4 +230,117 @@ fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
         lantern_loop::eventual_strehl(&single.strehl),
     );
     assert!((a - b).abs() < 1e-9, "guarded {a} vs single {b}");
+}
+
+/// Light that the residual's high orders scatter beyond the lantern's guided modes lowers every
+/// port alike (a phase grating of amplitude `a` keeps `J0(a)^2` of the flux in the zeroth order).
+/// The model's sensed modes make no such drop, so the raw intensities read as a low-order
+/// aberration; scaled to the model's flux the reading is the grating-free one.
+#[test]
+fn flux_normalisation_removes_the_bias_of_light_scattered_out_of_the_lantern() {
+    let telescope = TelescopeSpec {
+        pupil_pixels: PUPIL,
+        ..TelescopeSpec::default()
+    };
+    let pupil = Pupil::new(telescope).unwrap();
+    let dm = ModalDm::new(&pupil, 30).unwrap();
+    let normalised = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm).unwrap();
+    let raw = normalised.clone().with_flux_normalisation(false);
+    let linear =
+        LinearReconstructor::calibrate(normalised.model(), 0.01, Regularisation::Cutoff { fraction: 1e-3 }).unwrap();
+    let mut commands = vec![0.0; dm.n_modes()];
+    commands[FOCUS] = 0.1;
+    let mut focus = vec![0.0; PUPIL * PUPIL];
+    dm.phase_into(&commands, &mut focus);
+    // 8 cycles across the pupil: the grating's first orders land 8 lambda/D off axis, beyond the core.
+    let amplitude = 0.6;
+    let grated: Vec<f64> = focus
+        .iter()
+        .enumerate()
+        .map(|(i, f)| f + amplitude * (2.0 * std::f64::consts::PI * 8.0 * (i % PUPIL) as f64 / PUPIL as f64).cos())
+        .collect();
+    let ports = |phase: &[f64]| {
+        let mut field = vec![num_complex::Complex64::default(); PUPIL * PUPIL];
+        pupil.field_into(phase, &mut field);
+        normalised.intensities(&field)
+    };
+    let (clean, scattered) = (ports(&focus), ports(&grated));
+    let kept = scattered.iter().sum::<f64>() / clean.iter().sum::<f64>();
+    let j0 = 0.9120048634972191; // J0(0.6)
+    assert!((kept - j0 * j0).abs() < 0.03, "flux kept {kept}, J0^2 = {}", j0 * j0);
+    let read = |wfs: &LanternWfs, y: &[f64]| wfs.to_dm(&linear.reconstruct(&wfs.signal(y)).unwrap());
+    let sensed = normalised.sensed_dm_modes();
+    let rms_gap = |a: &[f64], b: &[f64]| {
+        (sensed.iter().map(|&j| (a[j] - b[j]).powi(2)).sum::<f64>() / sensed.len() as f64).sqrt()
+    };
+    let truth = read(&normalised, &clean);
+    assert!((truth[FOCUS] - 0.1).abs() < 0.01, "focus read {}", truth[FOCUS]);
+    let (gap_normalised, gap_raw) = (
+        rms_gap(&read(&normalised, &scattered), &truth),
+        rms_gap(&read(&raw, &scattered), &read(&raw, &clean)),
+    );
+    assert!(
+        gap_normalised < 0.01,
+        "normalised reading moved {gap_normalised} rad RMS"
+    );
+    assert!(gap_raw > 0.03, "raw reading moved only {gap_raw} rad RMS");
+}
+
+/// Runs the pyramid alone, and the linear lantern loop reading normalised and raw ports, on the
+/// same turbulence of `d_over_r0` at the sensing wavelength; their eventual Strehls and the
+/// raw loop's trusted frames.
+fn single_normalised_raw(d_over_r0: f64, frames: usize) -> ([f64; 3], usize) {
+    let (normalised, raw) = (system(), system_normalising_flux(false));
+    let linear = LinearReconstructor::calibrate(
+        normalised.lantern.model(),
+        0.01,
+        Regularisation::Cutoff { fraction: 1e-3 },
+    )
+    .unwrap();
+    let control = ControlSpec {
+        frames,
+        ..ControlSpec::default()
+    };
+    let run = |system: &AoSystem, config| system.run(screen(system, d_over_r0), config, &control, &|| ()).unwrap();
+    let single = run(&normalised, Configuration::Single);
+    let multi = run(&normalised, Configuration::Multi(&linear));
+    let unnormalised = run(&raw, Configuration::Multi(&linear));
+    let eventual = lantern_loop::eventual_strehl;
+    (
+        [
+            eventual(&single.strehl),
+            eventual(&multi.strehl),
+            eventual(&unnormalised.strehl),
+        ],
+        unnormalised.lantern_frames,
+    )
+}
+
+/// At D/r0 = 4 the 30-mode DM leaves a halo that lowers all the lantern's ports: read raw,
+/// the lantern passes both guards yet writes the flux drop onto the DM as low-order aberration and
+/// loses to the pyramid alone; normalised, it corrects the NCPA.
+#[test]
+fn the_normalised_lantern_corrects_the_ncpa_where_the_raw_one_loses_to_the_pyramid() {
+    let ([single, normalised, raw], raw_trusted) = single_normalised_raw(4.0, 500);
+    assert!(raw_trusted > 300, "the raw lantern was trusted on {raw_trusted} frames");
+    assert!(raw < single - 0.05, "raw {raw} vs single {single}");
+    assert!(normalised > single + 0.02, "normalised {normalised} vs single {single}");
+}
+
+/// The limit of the normalisation (README, "Closed loop"): on this 30-mode DM the uncorrected
+/// halo from D/r0 = 6 on falls at the lantern core's edge, unevenly over the ports, and the
+/// normalised lantern loses to the pyramid alone. Prints the table; asserts only that the
+/// normalisation still helps at D/r0 = 4.
+#[test]
+#[ignore]
+fn low_order_dm_halo_table() {
+    for d_over_r0 in [4.0, 6.0, 8.0, 12.0, 16.0] {
+        let ([single, normalised, raw], raw_trusted) = single_normalised_raw(d_over_r0, 500);
+        eprintln!(
+            "D/r0 = {d_over_r0}: single {single:.3}, normalised {normalised:.3}, raw {raw:.3} (trusted on {raw_trusted} frames)"
+        );
+        if d_over_r0 == 4.0 {
+            assert!(normalised > single && normalised > raw);
+        }
+    }
 }

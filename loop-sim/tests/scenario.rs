@@ -49,3 +49,27 @@ fn bad_files_are_refused_in_one_line() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The paper's code gives r0 at hcipy's 500 nm reference; r0 grows as `lambda^(6/5)`, so its
+/// D/r0 = 64 is 16.5 at the 1.55 um sensing wavelength, and the screen's phase variance at the
+/// sensing wavelength is what `D / r0` there gives (Noll 1976: 1.0299 (D/r0)^(5/3) over the pupil,
+/// for an infinite outer scale).
+#[test]
+fn d_over_r0_is_given_at_the_reference_wavelength() {
+    let scenario = Scenario::default();
+    let telescope = scenario.telescope;
+    assert_eq!(scenario.turbulence.r0_wavelength_m, 500e-9);
+    let sensing = scenario.turbulence.d_over_r0_at_sensing(&telescope, 64.0).unwrap();
+    let expected = 64.0 / (1.55f64 / 0.5).powf(1.2);
+    assert!(
+        (sensing - expected).abs() < 1e-12 && (sensing - 16.46).abs() < 0.01,
+        "{sensing}"
+    );
+    let spec = scenario.turbulence.screen(&telescope, 64.0).unwrap();
+    assert!((telescope.diameter_m / spec.r0_m - sensing).abs() < 1e-12);
+    let mut at_sensing = scenario.turbulence.clone();
+    at_sensing.r0_wavelength_m = telescope.wavelength_m;
+    assert_eq!(at_sensing.d_over_r0_at_sensing(&telescope, 64.0).unwrap(), 64.0);
+    at_sensing.r0_wavelength_m = -1.0;
+    assert!(at_sensing.screen(&telescope, 64.0).is_err());
+}

@@ -35,9 +35,13 @@ pub struct LoopArgs {
     /// Scenario (TOML; `examples/paper-scao.toml` is the paper's system).
     #[arg(long)]
     pub config: PathBuf,
-    /// D/r0 values to run (default: the scenario's).
+    /// D/r0 values to run, at `--r0-wavelength-m` (default: the scenario's).
     #[arg(long, value_delimiter = ',')]
     pub dr0: Option<Vec<f64>>,
+    /// The wavelength at which D/r0 is given (default: the scenario's, the paper's 500 nm;
+    /// 1.55e-6 gives D/r0 at the sensing wavelength).
+    #[arg(long)]
+    pub r0_wavelength_m: Option<f64>,
     /// Frames per run (default: the scenario's).
     #[arg(long)]
     pub frames: Option<usize>,
@@ -145,7 +149,7 @@ pub fn study(
     calibration.finish_and_clear();
     let calibration_s = started.elapsed().as_secs_f64();
     let signals = pyramid.n_signals();
-    let mut lantern = LanternWfs::new(model, &pupil, &dm)?;
+    let mut lantern = LanternWfs::new(model, &pupil, &dm)?.with_flux_normalisation(scenario.lantern.normalise_flux);
     if let Some(photons) = scenario.lantern.photons {
         lantern = lantern.with_photon_noise(photons, stream_seed(seed, "lantern photons"))?;
     }
@@ -215,6 +219,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
             json!({
                 "config": r.config,
                 "d_over_r0": r.d_over_r0,
+                "d_over_r0_at_sensing": scenario.turbulence.d_over_r0_at_sensing(&scenario.telescope, r.d_over_r0).ok(),
                 "eventual_strehl": eventual_strehl(&r.run.strehl),
                 "frames": r.run.strehl.len(),
                 "lantern_frames": r.run.lantern_frames,
@@ -241,7 +246,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
         .turbulence
         .d_over_r0
         .iter()
-        .map(|d| format!("D/r0 = {d}"))
+        .map(|&d| d_over_r0_label(scenario, d))
         .collect();
     let panels: Vec<(LineAxes, Vec<Series>)> = scenario
         .turbulence
@@ -292,11 +297,12 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
                 .collect(),
         })
         .collect();
+    let x_label = format!("D/r0 at {:.0} nm", scenario.turbulence.r0_wavelength_m * 1e9);
     line_plot(
         &out.join("eventual_strehl.png"),
         &LineAxes {
             title: "Eventual Strehl (mean of the last 400 frames)",
-            x_label: "D/r0",
+            x_label: &x_label,
             y_label: "Strehl",
             log_y: false,
         },
@@ -304,11 +310,26 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
     )
 }
 
+/// `D/r0 = d`, with where it is given and its value at the sensing wavelength when they differ.
+fn d_over_r0_label(scenario: &Scenario, d: f64) -> String {
+    match scenario.turbulence.d_over_r0_at_sensing(&scenario.telescope, d) {
+        Ok(s) if (s - d).abs() > 1e-9 * d => format!(
+            "D/r0 = {d} at {:.0} nm ({s:.1} at {:.0} nm)",
+            scenario.turbulence.r0_wavelength_m * 1e9,
+            scenario.telescope.wavelength_m * 1e9
+        ),
+        _ => format!("D/r0 = {d}"),
+    }
+}
+
 /// The scenario with the command line's overrides.
 pub fn scenario_with(args: &LoopArgs) -> Result<Scenario, CliError> {
     let mut scenario = Scenario::load(&args.config)?;
     if let Some(d) = &args.dr0 {
         scenario.turbulence.d_over_r0 = d.clone();
+    }
+    if let Some(w) = args.r0_wavelength_m {
+        scenario.turbulence.r0_wavelength_m = w;
     }
     if let Some(p) = args.lantern_photons {
         scenario.lantern.photons = Some(p);
@@ -335,7 +356,7 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
             .iter()
             .filter_map(|c| study.eventual(c, *d).map(|s| format!("{c} {s:.3}")))
             .collect();
-        println!("D/r0 = {d}: eventual Strehl {}", row.join(", "));
+        println!("{}: eventual Strehl {}", d_over_r0_label(&scenario, *d), row.join(", "));
     }
     let ms = study.stage_ms();
     println!(

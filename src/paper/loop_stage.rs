@@ -23,7 +23,9 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let dir = ctx.file("loop");
     write_study(&dir, &scenario, &configs, &result)?;
     let mut table = format!(
-        "| D/r0 | {} |\n|---|{}\n",
+        "| D/r0 at {:.0} nm | at {:.0} nm | {} |\n|---|---|{}\n",
+        scenario.turbulence.r0_wavelength_m * 1e9,
+        scenario.telescope.wavelength_m * 1e9,
         configs.join(" | "),
         "---|".repeat(configs.len())
     );
@@ -37,7 +39,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
                 format!("{s:.3}")
             })
             .collect();
-        table += &format!("| {d} | {} |\n", cells.join(" | "));
+        let sensing = scenario.turbulence.d_over_r0_at_sensing(&scenario.telescope, d)?;
+        table += &format!("| {d} | {sensing:.1} | {} |\n", cells.join(" | "));
     }
     let ms = result.stage_ms();
     summary.insert("ms_per_frame".into(), json!(ms.total()));
