@@ -9,7 +9,7 @@
 //!
 //! The reconstructors read the ports scaled to the unaberrated model's total flux
 //! ([`LanternWfs::signal`]). Behind the pyramid the residual's high orders scatter light beyond the
-//! lantern's few guided modes: that lowers every port by about the same factor (30 % at the
+//! lantern's few guided modes: that lowers every port by about the same factor (a quarter at the
 //! paper's D/r0 = 64), a drop that no sensed-mode aberration of the model makes, and which every
 //! reconstructor would otherwise read as 0.1 to 0.2 rad of static low-order aberration for the loop
 //! to write onto the DM. A real lantern divides by its total flux for the same reason (and for the
