@@ -33,17 +33,23 @@ fn ideal_lantern_of_seed(pixels: usize, seed: u64) -> LanternModel {
         .unwrap()
 }
 
-fn system() -> AoSystem {
-    system_normalising_flux(true)
-}
-
-fn system_normalising_flux(normalised: bool) -> AoSystem {
+/// The test system's pupil and its 30-mode DM.
+fn pupil_and_dm() -> (Pupil, ModalDm) {
     let telescope = TelescopeSpec {
         pupil_pixels: PUPIL,
         ..TelescopeSpec::default()
     };
     let pupil = Pupil::new(telescope).unwrap();
     let dm = ModalDm::new(&pupil, 30).unwrap();
+    (pupil, dm)
+}
+
+fn system() -> AoSystem {
+    system_normalising_flux(true)
+}
+
+fn system_normalising_flux(normalised: bool) -> AoSystem {
+    let (pupil, dm) = pupil_and_dm();
     let pyramid = ModulatedPyramid::new(
         &pupil,
         PyramidSpec {
@@ -155,12 +161,7 @@ fn a_reconstructor_of_another_lantern_is_refused() {
 
 #[test]
 fn photon_noise_on_the_lantern_is_poisson_about_the_noise_free_intensities() {
-    let telescope = TelescopeSpec {
-        pupil_pixels: PUPIL,
-        ..TelescopeSpec::default()
-    };
-    let pupil = Pupil::new(telescope).unwrap();
-    let dm = ModalDm::new(&pupil, 30).unwrap();
+    let (pupil, dm) = pupil_and_dm();
     let clean = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm).unwrap();
     let photons = 2e4;
     let noisy = clean.clone().with_photon_noise(photons, 5).unwrap();
@@ -238,12 +239,7 @@ fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
 /// aberration; scaled to the model's flux the reading is the grating-free one.
 #[test]
 fn flux_normalisation_removes_the_bias_of_light_scattered_out_of_the_lantern() {
-    let telescope = TelescopeSpec {
-        pupil_pixels: PUPIL,
-        ..TelescopeSpec::default()
-    };
-    let pupil = Pupil::new(telescope).unwrap();
-    let dm = ModalDm::new(&pupil, 30).unwrap();
+    let (pupil, dm) = pupil_and_dm();
     let normalised = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm).unwrap();
     let raw = normalised.clone().with_flux_normalisation(false);
     let linear =
