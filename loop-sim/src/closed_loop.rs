@@ -20,7 +20,9 @@
 //! bounded by its range. A second guard asks the lantern model itself: a frame whose port
 //! intensities the model at the reconstructed `l` misses by more than `lantern_misfit_max` (beyond
 //! the photon noise) ignores the lantern too; it catches the estimates that stay near the
-//! pyramid's yet are biased by a residual the lantern's few modes cannot describe.
+//! pyramid's yet are biased by a residual the lantern's few modes cannot describe. A third, the
+//! flux guard ([`FluxGuard`]), ignores the lantern for good once the flux it couples falls below
+//! the pyramid's own: it catches a bias that the model explains too well to be seen.
 //! `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`. The reconstructors read the
 //! ports normalised to the model's unaberrated flux ([`LanternWfs::signal`]): without it the
 //! residual's halo, which lowers every port alike, biases every reconstructor, and the guards can
@@ -33,6 +35,7 @@ use num_complex::Complex64 as C64;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, parameter_error, require_positive};
+use crate::flux_guard::{FLUX_WINDOW_FRAMES, FluxGuard};
 use crate::integrator::LeakyIntegrator;
 use crate::lantern_wfs::LanternWfs;
 use crate::modal_dm::ModalDm;
@@ -64,6 +67,10 @@ pub struct ControlSpec {
     /// `sqrt(max(0, |I(l) - y|^2 - sum I(l) / N_ph) / |y|^2)`, ignore the lantern (infinite: no
     /// such guard).
     pub lantern_misfit_max: f64,
+    /// The lantern is ignored for the rest of the run once its coupled flux, averaged over 50
+    /// frames, falls this fraction below the pyramid's own before the lantern loop closed
+    /// (`flux_guard`; infinite: no such guard).
+    pub lantern_flux_drop_max: f64,
 }
 
 impl Default for ControlSpec {
@@ -78,6 +85,7 @@ impl Default for ControlSpec {
             lantern_gain: 1.0,
             lantern_range_rad: 0.6,
             lantern_misfit_max: 0.25,
+            lantern_flux_drop_max: 0.05,
         }
     }
 }
@@ -101,6 +109,11 @@ impl ControlSpec {
         for (name, value, expected) in [
             ("lantern_range_rad", self.lantern_range_rad, "> 0 rad (inf: no guard)"),
             ("lantern_misfit_max", self.lantern_misfit_max, "> 0 (inf: no guard)"),
+            (
+                "lantern_flux_drop_max",
+                self.lantern_flux_drop_max,
+                "> 0 (inf: no guard)",
+            ),
         ] {
             if value.is_nan() || value <= 0.0 {
                 return Err(parameter_error(origin, name, value, expected));
@@ -197,6 +210,8 @@ pub struct LoopRun {
     /// of [`ControlSpec::lantern_misfit_max`]: how far the lantern model at the reconstructed
     /// coefficients is from the measured port intensities.
     pub mean_lantern_misfit: f64,
+    /// The frame at which the flux guard ignored the lantern for good, if it did.
+    pub lantern_tripped_at: Option<usize>,
     /// The DM commands after the last frame.
     pub final_commands: Vec<f64>,
     pub times: StageTimes,
@@ -279,12 +294,14 @@ impl AoSystem {
             strehl: Vec::with_capacity(control.frames),
             lantern_frames: 0,
             mean_lantern_misfit: 0.0,
+            lantern_tripped_at: None,
             final_commands: Vec::new(),
             times: StageTimes::default(),
         };
         let t = &mut run.times;
         let mut photon_draws = self.lantern.noise_generator();
         let (mut misfit_sum, mut misfit_frames) = (0.0, 0usize);
+        let mut flux_guard = FluxGuard::new(control.lantern_flux_drop_max);
         for frame in 0..control.frames {
             let mut clock = Instant::now();
             if frame > 0 {
@@ -308,35 +325,42 @@ impl AoSystem {
             }
             self.pupil.field_into(&residual, &mut field);
             if let Configuration::Multi(reconstructor) = config
-                && frame >= control.lantern_start_frame
+                && frame + FLUX_WINDOW_FRAMES >= control.lantern_start_frame
             {
                 let intensities = self.lantern.measure(&field, photon_draws.as_mut());
                 lap(&mut t.lantern, &mut clock);
-                let estimate = reconstructor.reconstruct(&self.lantern.signal(&intensities))?;
-                let misfit = self.lantern.misfit(&estimate, &intensities);
-                misfit_sum += misfit;
-                misfit_frames += 1;
-                let lantern_dm = self.lantern.to_dm(&estimate);
-                let pyramid_sensed: Vec<f64> = sensed.iter().map(|&j| error[j]).collect();
-                let lantern_sensed: Vec<f64> = sensed.iter().map(|&j| lantern_dm[j]).collect();
-                let disagreement = (pyramid_sensed
-                    .iter()
-                    .zip(&lantern_sensed)
-                    .map(|(p, l)| (p - l).powi(2))
-                    .sum::<f64>()
-                    / sensed.len().max(1) as f64)
-                    .sqrt();
-                let trusted = disagreement <= control.lantern_range_rad && misfit <= control.lantern_misfit_max;
-                if trusted {
-                    run.lantern_frames += 1;
+                let coupled = self.lantern.coupled_fraction(&intensities);
+                if frame < control.lantern_start_frame {
+                    flux_guard.observe_reference(coupled);
+                } else {
+                    let flux_holds = flux_guard.allows(frame, coupled);
+                    let estimate = reconstructor.reconstruct(&self.lantern.signal(&intensities))?;
+                    let misfit = self.lantern.misfit(&estimate, &intensities);
+                    misfit_sum += misfit;
+                    misfit_frames += 1;
+                    let lantern_dm = self.lantern.to_dm(&estimate);
+                    let pyramid_sensed: Vec<f64> = sensed.iter().map(|&j| error[j]).collect();
+                    let lantern_sensed: Vec<f64> = sensed.iter().map(|&j| lantern_dm[j]).collect();
+                    let disagreement = (pyramid_sensed
+                        .iter()
+                        .zip(&lantern_sensed)
+                        .map(|(p, l)| (p - l).powi(2))
+                        .sum::<f64>()
+                        / sensed.len().max(1) as f64)
+                        .sqrt();
+                    let trusted =
+                        flux_holds && disagreement <= control.lantern_range_rad && misfit <= control.lantern_misfit_max;
+                    if trusted {
+                        run.lantern_frames += 1;
+                    }
+                    let h = high.step(&pyramid_sensed);
+                    let l = low.step(if trusted { &lantern_sensed } else { &pyramid_sensed });
+                    let g = control.lantern_gain;
+                    for (i, &j) in sensed.iter().enumerate() {
+                        error[j] += g * (h[i] + l[i] - error[j]);
+                    }
+                    lap(&mut t.reconstruction, &mut clock);
                 }
-                let h = high.step(&pyramid_sensed);
-                let l = low.step(if trusted { &lantern_sensed } else { &pyramid_sensed });
-                let g = control.lantern_gain;
-                for (i, &j) in sensed.iter().enumerate() {
-                    error[j] += g * (h[i] + l[i] - error[j]);
-                }
-                lap(&mut t.reconstruction, &mut clock);
             }
             run.strehl.push(strehl_on_axis(&field, &self.pupil.amplitude));
             lap(&mut t.strehl, &mut clock);
@@ -345,6 +369,7 @@ impl AoSystem {
         }
         run.final_commands = integrator.commands().to_vec();
         run.mean_lantern_misfit = misfit_sum / misfit_frames.max(1) as f64;
+        run.lantern_tripped_at = flux_guard.tripped_at();
         Ok(run)
     }
 }

@@ -44,9 +44,10 @@ pub struct LanternWfs {
     /// Photons per frame entering the lantern's focal plane and the seed of their draws; `None`:
     /// noise-free intensities (the paper's loop).
     photon_noise: Option<(f64, u64)>,
-    /// The unaberrated model's total port flux, to which [`Self::signal`] scales the ports;
-    /// `None`: the raw intensities (the paper's loop).
-    flux_reference: Option<f64>,
+    /// The unaberrated model's total port flux, to which [`Self::signal`] scales the ports.
+    flat_flux: f64,
+    /// Whether [`Self::signal`] scales the ports (false: the raw intensities, the paper's loop).
+    normalise_flux: bool,
 }
 
 impl LanternWfs {
@@ -103,7 +104,8 @@ impl LanternWfs {
             to_ports_active,
             to_dm,
             photon_noise: None,
-            flux_reference: Some(model_flat_flux(&model)),
+            flat_flux: model.intensities(&vec![0.0; model.n_modes()]).iter().sum(),
+            normalise_flux: true,
             model,
         })
     }
@@ -111,17 +113,23 @@ impl LanternWfs {
     /// Whether the reconstructors read the ports scaled to the unaberrated model's total flux
     /// (the default) or the raw intensities (the paper's loop).
     pub fn with_flux_normalisation(mut self, normalised: bool) -> Self {
-        self.flux_reference = normalised.then(|| model_flat_flux(&self.model));
+        self.normalise_flux = normalised;
         self
+    }
+
+    /// The `measured` ports' total flux over the unaberrated model's.
+    pub fn coupled_fraction(&self, measured: &[f64]) -> f64 {
+        measured.iter().sum::<f64>() / self.flat_flux
     }
 
     /// The factor [`Self::signal`] applies to the `measured` ports: the unaberrated model's total
     /// flux over theirs (1 when not normalised, or when no light reached the ports).
     fn flux_scale(&self, measured: &[f64]) -> f64 {
-        let total: f64 = measured.iter().sum();
-        match self.flux_reference {
-            Some(reference) if total > 0.0 => reference / total,
-            _ => 1.0,
+        let coupled = self.coupled_fraction(measured);
+        if self.normalise_flux && coupled > 0.0 {
+            1.0 / coupled
+        } else {
+            1.0
         }
     }
 
@@ -214,11 +222,6 @@ impl LanternWfs {
             .filter(|&k| self.to_dm[k * m..(k + 1) * m].iter().any(|v| v.abs() > 1e-3))
             .collect()
     }
-}
-
-/// The total port flux of `model`'s unaberrated pupil.
-fn model_flat_flux(model: &LanternModel) -> f64 {
-    model.intensities(&vec![0.0; model.n_modes()]).iter().sum()
 }
 
 /// Mean of each `b x b` block of an `n x n` field.

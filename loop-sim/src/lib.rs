@@ -7,6 +7,7 @@
 
 pub mod closed_loop;
 pub mod error;
+pub mod flux_guard;
 pub mod integrator;
 pub mod lantern_wfs;
 pub mod modal_dm;

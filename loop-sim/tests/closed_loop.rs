@@ -213,6 +213,7 @@ fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
     let unguarded = ControlSpec {
         lantern_misfit_max: f64::INFINITY,
         lantern_range_rad: f64::INFINITY,
+        lantern_flux_drop_max: f64::INFINITY,
         ..guarded
     };
     let run = |config, control: &ControlSpec| system.run(screen(&system, 2.0), config, control, &|| ()).unwrap();
@@ -283,9 +284,9 @@ fn flux_normalisation_removes_the_bias_of_light_scattered_out_of_the_lantern() {
 }
 
 /// Runs the pyramid alone, and the linear lantern loop reading normalised and raw ports, on the
-/// same turbulence of `d_over_r0` at the sensing wavelength; their eventual Strehls and the
-/// raw loop's trusted frames.
-fn single_normalised_raw(d_over_r0: f64, frames: usize) -> ([f64; 3], usize) {
+/// same turbulence of `d_over_r0` at the sensing wavelength; their eventual Strehls, the raw
+/// loop's trusted frames and the frame at which the flux guard stopped the normalised one.
+fn single_normalised_raw(d_over_r0: f64, frames: usize) -> ([f64; 3], usize, Option<usize>) {
     let (normalised, raw) = (system(), system_normalising_flux(false));
     let linear = LinearReconstructor::calibrate(
         normalised.lantern.model(),
@@ -309,6 +310,7 @@ fn single_normalised_raw(d_over_r0: f64, frames: usize) -> ([f64; 3], usize) {
             eventual(&unnormalised.strehl),
         ],
         unnormalised.lantern_frames,
+        multi.lantern_tripped_at,
     )
 }
 
@@ -317,7 +319,8 @@ fn single_normalised_raw(d_over_r0: f64, frames: usize) -> ([f64; 3], usize) {
 /// loses to the pyramid alone; normalised, it corrects the NCPA.
 #[test]
 fn the_normalised_lantern_corrects_the_ncpa_where_the_raw_one_loses_to_the_pyramid() {
-    let ([single, normalised, raw], raw_trusted) = single_normalised_raw(4.0, 500);
+    let ([single, normalised, raw], raw_trusted, tripped) = single_normalised_raw(4.0, 500);
+    assert_eq!(tripped, None);
     assert!(raw_trusted > 300, "the raw lantern was trusted on {raw_trusted} frames");
     assert!(raw < single - 0.05, "raw {raw} vs single {single}");
     assert!(normalised > single + 0.02, "normalised {normalised} vs single {single}");
@@ -325,18 +328,57 @@ fn the_normalised_lantern_corrects_the_ncpa_where_the_raw_one_loses_to_the_pyram
 
 /// The limit of the normalisation (README, "Closed loop"): on this 30-mode DM the uncorrected
 /// halo from D/r0 = 6 on falls at the lantern core's edge, unevenly over the ports, and the
-/// normalised lantern loses to the pyramid alone. Prints the table; asserts only that the
-/// normalisation still helps at D/r0 = 4.
+/// normalised lantern loses to the pyramid alone until the flux guard stops it. Prints the table;
+/// asserts only that the normalisation still helps at D/r0 = 4.
 #[test]
 #[ignore]
 fn low_order_dm_halo_table() {
     for d_over_r0 in [4.0, 6.0, 8.0, 12.0, 16.0] {
-        let ([single, normalised, raw], raw_trusted) = single_normalised_raw(d_over_r0, 500);
+        let ([single, normalised, raw], raw_trusted, tripped) = single_normalised_raw(d_over_r0, 500);
         eprintln!(
-            "D/r0 = {d_over_r0}: single {single:.3}, normalised {normalised:.3}, raw {raw:.3} (trusted on {raw_trusted} frames)"
+            "D/r0 = {d_over_r0}: single {single:.3}, normalised {normalised:.3} (flux guard tripped at {tripped:?}), raw {raw:.3} (trusted on {raw_trusted} frames)"
         );
         if d_over_r0 == 4.0 {
             assert!(normalised > single && normalised > raw);
         }
     }
+}
+
+/// Where a halo on the lantern's core biases even its normalised reading (the 30-mode DM at
+/// D/r0 = 12), the lantern path lowers the flux the lantern couples; the flux guard stops it
+/// before the eventual window and the loop ends as the pyramid's.
+#[test]
+fn the_flux_guard_stops_a_lantern_that_lowers_its_coupled_flux() {
+    let system = system();
+    let linear =
+        LinearReconstructor::calibrate(system.lantern.model(), 0.01, Regularisation::Cutoff { fraction: 1e-3 })
+            .unwrap();
+    let guarded = ControlSpec {
+        frames: 500,
+        ..ControlSpec::default()
+    };
+    let unguarded = ControlSpec {
+        lantern_flux_drop_max: f64::INFINITY,
+        ..guarded
+    };
+    let run = |config, control: &ControlSpec| system.run(screen(&system, 12.0), config, control, &|| ()).unwrap();
+    let eventual = |r: &lantern_loop::closed_loop::LoopRun| lantern_loop::eventual_strehl(&r.strehl);
+    let single = run(Configuration::Single, &guarded);
+    let free = run(Configuration::Multi(&linear), &unguarded);
+    let stopped = run(Configuration::Multi(&linear), &guarded);
+    assert_eq!(free.lantern_tripped_at, None);
+    assert!(
+        eventual(&free) < eventual(&single) - 0.05,
+        "unguarded {} vs single {}",
+        eventual(&free),
+        eventual(&single)
+    );
+    let trip = stopped.lantern_tripped_at.expect("the flux guard trips");
+    assert!(trip < 300, "tripped at frame {trip}, inside the eventual window");
+    assert!(
+        (eventual(&stopped) - eventual(&single)).abs() < 0.01,
+        "guarded {} vs single {}",
+        eventual(&stopped),
+        eventual(&single)
+    );
 }

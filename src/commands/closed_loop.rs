@@ -224,6 +224,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
                 "frames": r.run.strehl.len(),
                 "lantern_frames": r.run.lantern_frames,
                 "mean_lantern_misfit": r.run.mean_lantern_misfit,
+                "lantern_tripped_at": r.run.lantern_tripped_at,
             })
         })
         .collect();
