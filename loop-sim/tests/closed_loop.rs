@@ -67,6 +67,11 @@ fn system_normalising_flux(normalised: bool) -> AoSystem {
     AoSystem::new(pupil, dm, pyramid, reconstructor, lantern, ncpa).unwrap()
 }
 
+/// The linear reconstructor of `model` (probe 0.01 rad, singular values cut at 1e-3).
+fn linear_of(model: &LanternModel) -> LinearReconstructor {
+    LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 }).unwrap()
+}
+
 /// A screen of `d_over_r0` at the sensing wavelength.
 fn screen(system: &AoSystem, d_over_r0: f64) -> InfinitePhaseScreen {
     let turbulence = TurbulenceSpec {
@@ -80,9 +85,7 @@ fn screen(system: &AoSystem, d_over_r0: f64) -> InfinitePhaseScreen {
 #[test]
 fn the_lantern_corrects_the_ncpa_that_the_pyramid_cannot_see() {
     let system = system();
-    let linear =
-        LinearReconstructor::calibrate(system.lantern.model(), 0.01, Regularisation::Cutoff { fraction: 1e-3 })
-            .unwrap();
+    let linear = linear_of(system.lantern.model());
     let control = ControlSpec {
         frames: 300,
         ..ControlSpec::default()
@@ -147,7 +150,7 @@ fn a_reconstructor_of_another_lantern_is_refused() {
         other.wavelength_m(),
     )
     .unwrap();
-    let linear = LinearReconstructor::calibrate(&three_modes, 0.01, Regularisation::Cutoff { fraction: 1e-3 }).unwrap();
+    let linear = linear_of(&three_modes);
     let control = ControlSpec {
         frames: 5,
         ..ControlSpec::default()
@@ -200,12 +203,7 @@ fn photon_noise_on_the_lantern_is_poisson_about_the_noise_free_intensities() {
 #[test]
 fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
     let system = system();
-    let wrong = LinearReconstructor::calibrate(
-        &ideal_lantern_of_seed(PUPIL / 2, 2),
-        0.01,
-        Regularisation::Cutoff { fraction: 1e-3 },
-    )
-    .unwrap();
+    let wrong = linear_of(&ideal_lantern_of_seed(PUPIL / 2, 2));
     let guarded = ControlSpec {
         frames: 150,
         ..ControlSpec::default()
@@ -243,8 +241,7 @@ fn flux_normalisation_removes_the_bias_of_light_scattered_out_of_the_lantern() {
     let (pupil, dm) = pupil_and_dm();
     let normalised = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm).unwrap();
     let raw = normalised.clone().with_flux_normalisation(false);
-    let linear =
-        LinearReconstructor::calibrate(normalised.model(), 0.01, Regularisation::Cutoff { fraction: 1e-3 }).unwrap();
+    let linear = linear_of(normalised.model());
     let mut commands = vec![0.0; dm.n_modes()];
     commands[FOCUS] = 0.1;
     let mut focus = vec![0.0; PUPIL * PUPIL];
@@ -288,12 +285,7 @@ fn flux_normalisation_removes_the_bias_of_light_scattered_out_of_the_lantern() {
 /// loop's trusted frames and the frame at which the flux guard stopped the normalised one.
 fn single_normalised_raw(d_over_r0: f64, frames: usize) -> ([f64; 3], usize, Option<usize>) {
     let (normalised, raw) = (system(), system_normalising_flux(false));
-    let linear = LinearReconstructor::calibrate(
-        normalised.lantern.model(),
-        0.01,
-        Regularisation::Cutoff { fraction: 1e-3 },
-    )
-    .unwrap();
+    let linear = linear_of(normalised.lantern.model());
     let control = ControlSpec {
         frames,
         ..ControlSpec::default()
@@ -350,9 +342,7 @@ fn low_order_dm_halo_table() {
 #[test]
 fn the_flux_guard_stops_a_lantern_that_lowers_its_coupled_flux() {
     let system = system();
-    let linear =
-        LinearReconstructor::calibrate(system.lantern.model(), 0.01, Regularisation::Cutoff { fraction: 1e-3 })
-            .unwrap();
+    let linear = linear_of(system.lantern.model());
     let guarded = ControlSpec {
         frames: 500,
         ..ControlSpec::default()
