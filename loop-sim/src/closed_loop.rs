@@ -67,9 +67,9 @@ pub struct ControlSpec {
     /// `sqrt(max(0, |I(l) - y|^2 - sum I(l) / N_ph) / |y|^2)`, ignore the lantern (infinite: no
     /// such guard).
     pub lantern_misfit_max: f64,
-    /// The lantern is ignored for the rest of the run once its coupled flux, averaged over 50
-    /// frames, falls this fraction below the pyramid's own before the lantern loop closed
-    /// (`flux_guard`; infinite: no such guard).
+    /// The lantern is ignored for the rest of the run once its coupled flux, averaged over
+    /// [`FLUX_WINDOW_FRAMES`] frames, falls this fraction below the pyramid's own before the
+    /// lantern loop closed ([`FluxGuard`]; infinite: no such guard).
     pub lantern_flux_drop_max: f64,
 }
 

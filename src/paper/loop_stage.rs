@@ -46,9 +46,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     summary.insert("ms_per_frame".into(), json!(ms.total()));
     let markdown = format!(
         "{frames} frames at {rate} Hz per run; the lantern loop closes at frame {start}; a static {ncpa} rad focus NCPA \
-         that only the lantern sees; gain {gain}, leak {leak}, f_cutoff {cutoff} Hz; D/r0 given at {r0_nm:.0} nm as the \
-         paper's code gives it; the lantern's reconstructors read its ports normalised to the model's unaberrated \
-         flux (a departure from the paper: README, \"Closed loop\"). Eventual Strehl at the lantern's \
+         that only the lantern sees; gain {gain}, leak {leak}, f_cutoff {cutoff} Hz; D/r0 given at {r0_nm:.0} nm (the \
+         paper's code: 500 nm); the lantern's reconstructors read {ports}. Eventual Strehl at the lantern's \
          entrance (mean of the last 400 frames, or the last 40 % of shorter runs):\n\n{table}\n\
          ![Strehl against time](loop/strehl_vs_time.png)\n\n![Eventual Strehl](loop/eventual_strehl.png)\n\n\
          Per frame (all runs, in parallel on every core): {:.2} ms, of which pyramid {:.2}, DM {:.2}, \
@@ -72,6 +71,11 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         leak = scenario.control.leak,
         cutoff = scenario.control.cutoff_hz,
         r0_nm = scenario.turbulence.r0_wavelength_m * 1e9,
+        ports = if scenario.lantern.normalise_flux {
+            "its ports normalised to the model's unaberrated flux (a departure from the paper: README, \"Closed loop\")"
+        } else {
+            "its raw port intensities, as the paper"
+        },
     );
     Ok(Section {
         title: "Closed loop".into(),
