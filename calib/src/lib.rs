@@ -22,4 +22,4 @@ pub use lantern_model;
 pub use linear::{LinearReconstructor, Regularisation};
 pub use network_training::{EpochRecord, FrameSet, TrainingSettings, train_network};
 pub use neural_network::NeuralReconstructor;
-pub use paper_draw::{paper_draw, stream_seed};
+pub use paper_draw::{paper_draw, paper_draw_between, stream_seed};

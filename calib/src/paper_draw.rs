@@ -22,6 +22,17 @@ pub fn stream_seed(seed: u64, stream: &str) -> u64 {
 
 /// `samples` coefficient vectors `[S x modes]` of the paper's draw, from `seed`.
 pub fn paper_draw(samples: usize, modes: usize, max_rms_rad: f64, seed: u64) -> Result<Vec<f64>> {
+    paper_draw_between(samples, modes, 0.0, max_rms_rad, seed)
+}
+
+/// As [`paper_draw`], the RMS uniform in [`min_rms_rad`, `max_rms_rad`].
+pub fn paper_draw_between(
+    samples: usize,
+    modes: usize,
+    min_rms_rad: f64,
+    max_rms_rad: f64,
+    seed: u64,
+) -> Result<Vec<f64>> {
     if !(max_rms_rad.is_finite() && max_rms_rad > 0.0) {
         return Err(ModelError::Parameter {
             name: "largest input RMS",
@@ -29,9 +40,16 @@ pub fn paper_draw(samples: usize, modes: usize, max_rms_rad: f64, seed: u64) -> 
             expected: "> 0 rad".into(),
         });
     }
+    if !(min_rms_rad.is_finite() && (0.0..max_rms_rad).contains(&min_rms_rad)) {
+        return Err(ModelError::Parameter {
+            name: "smallest input RMS",
+            value: min_rms_rad,
+            expected: format!("in [0, {max_rms_rad}) rad"),
+        });
+    }
     let mut rng = StdRng::seed_from_u64(seed);
     let coefficient = Uniform::new(-1.0, 1.0).expect("a valid range");
-    let rms = Uniform::new(0.0, max_rms_rad).expect("a valid range");
+    let rms = Uniform::new(min_rms_rad, max_rms_rad).expect("a valid range");
     let mut out = Vec::with_capacity(samples * modes);
     for _ in 0..samples {
         let c: Vec<f64> = (0..modes).map(|_| coefficient.sample(&mut rng)).collect();

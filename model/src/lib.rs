@@ -22,6 +22,7 @@ pub mod input_basis;
 pub mod lantern_geometry;
 pub mod lantern_model;
 pub mod lantern_optics;
+pub mod model_comparison;
 pub mod model_file;
 pub mod port_kernels;
 pub mod propagation;

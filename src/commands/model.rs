@@ -3,10 +3,12 @@
 use std::path::{Path, PathBuf};
 
 use clap::Subcommand;
+use lantern_calib::paper_draw_between;
 use lantern_model::array_io::{Array, read_npy, write_npy};
 use lantern_model::bpm_basis::load_basis;
 use lantern_model::dense::singular_values;
 use lantern_model::ideal_lantern::IdealLanternSpec;
+use lantern_model::model_comparison::compare_models;
 use lantern_model::model_file::{load_model, save_model};
 use lantern_model::{Injection, LanternModel, LanternOptics};
 
@@ -47,6 +49,28 @@ pub enum ModelCommand {
     Info {
         /// A lantern-model file (.npz).
         model: PathBuf,
+    },
+    /// How far a model is from a reference model in what the ports see: the relative difference
+    /// of the port intensities on random screens (the paper's draw, median and worst) and of the
+    /// Jacobian at flat. Both models must sense the same modes on the same pupil.
+    Compare {
+        #[arg(long)]
+        model: PathBuf,
+        #[arg(long)]
+        reference: PathBuf,
+        /// Random screens.
+        #[arg(long, default_value_t = 500)]
+        screens: usize,
+        /// Their RMS is uniform in [min, max] rad.
+        #[arg(long, default_value_t = 0.0)]
+        min_rms_rad: f64,
+        #[arg(long, default_value_t = 1.0)]
+        max_rms_rad: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Also write the figures as JSON.
+        #[arg(long)]
+        json: Option<PathBuf>,
     },
 }
 
@@ -141,6 +165,36 @@ pub fn run(command: ModelCommand) -> Result<(), CliError> {
         ModelCommand::Info { model } => {
             let lantern = load_model(&model)?;
             print!("{}", describe_model(&model, &lantern));
+            Ok(())
+        }
+        ModelCommand::Compare {
+            model,
+            reference,
+            screens,
+            min_rms_rad,
+            max_rms_rad,
+            seed,
+            json,
+        } => {
+            let (a, b) = (load_model(&model)?, load_model(&reference)?);
+            let draw = paper_draw_between(screens.max(1), b.n_modes(), min_rms_rad, max_rms_rad, seed)?;
+            let c = compare_models(&a, &b, &draw)
+                .map_err(|e| CliError::Usage(format!("{} against {}: {e}", model.display(), reference.display())))?;
+            println!(
+                "{} against {}: port intensities differ by {:.3e} (median) and {:.3e} (worst) over {} screens of RMS uniform in [{min_rms_rad}, {max_rms_rad}] rad; Jacobian at flat by {:.3e}; flat throughput {:.5} against {:.5}",
+                model.display(),
+                reference.display(),
+                c.intensity_median,
+                c.intensity_max,
+                c.screens,
+                c.jacobian_at_flat,
+                c.flat_throughput[0],
+                c.flat_throughput[1]
+            );
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(&c).expect("serialises");
+                std::fs::write(&path, text).map_err(|e| CliError::io(&path, e))?;
+            }
             Ok(())
         }
     }
