@@ -44,9 +44,13 @@ enum Command {
         /// Transverse step of the beam propagation (the paper's: 1 um).
         #[arg(long, default_value_t = 1.0)]
         bpm_dx_um: f64,
-        /// Axial step of the beam propagation (the paper's: 50 um).
-        #[arg(long, default_value_t = 50.0)]
+        /// Axial step of the beam propagation, extrapolated with a solve at half of it (converged in
+        /// the port intensities; the paper's run: --bpm-dz-um 50 --bpm-single-solve).
+        #[arg(long, default_value_t = lantern_model::bpm::BpmSettings::default().dz_um)]
         bpm_dz_um: f64,
+        /// One solve at --bpm-dz-um, not extrapolated.
+        #[arg(long)]
+        bpm_single_solve: bool,
         /// Cache of beam-propagated ports (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
         #[arg(long)]
         cache_dir: Option<PathBuf>,
@@ -125,6 +129,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             seed,
             bpm_dx_um,
             bpm_dz_um,
+            bpm_single_solve,
             cache_dir,
             no_cache,
             recon_samples,
@@ -140,6 +145,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             let bpm = lantern_model::bpm::BpmSettings {
                 dx_um: bpm_dx_um,
                 dz_um: bpm_dz_um,
+                richardson: !bpm_single_solve,
                 ..Default::default()
             };
             let cache_dir = if no_cache {

@@ -65,21 +65,32 @@ fn basis_cache_port_and_model() {
     let out = bpm(g, &basis, &cache_args);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (shape, fields) = read_c128(&basis, "fields");
-    assert_eq!(shape, [3, 48, 48]);
+    // The 48 um window on the entrance grid, whose pitch is finer than the 1 um of the single-mode
+    // end by as much as the grid still holds the window at the entrance (128 / (1.2 x 48)).
+    let pitch_um = 1.0 / (128.0f64 / (1.2 * 48.0));
+    let n = shape[1];
+    assert_eq!(shape, [3, n, n]);
+    assert!(
+        (n as f64 * pitch_um - 48.0).abs() <= pitch_um,
+        "{n} pixels of {pitch_um} um"
+    );
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("basis.json")).unwrap()).unwrap();
+    // Each port's power at the entrance, per solve (the default extrapolates from two): never
+    // above the launch, and what is lost went into the absorbing layers.
     let powers: Vec<f64> = summary["power_at_entrance"]
         .as_array()
         .unwrap()
         .iter()
-        .map(|v| v.as_f64().unwrap())
+        .flat_map(|v| v.as_array().unwrap().iter().map(|p| p.as_f64().unwrap()))
         .collect();
-    assert!(powers.iter().all(|p| (0.8..1.2).contains(p)), "{powers:?}");
+    assert_eq!(powers.len(), 6, "{powers:?}");
+    assert!(powers.iter().all(|p| (0.8..=1.0).contains(p)), "{powers:?}");
     for f in ["basis_intensities.png", "basis_power_along_z.png"] {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 1000, "{f}");
     }
-    // The cache serves the same numbers.
-    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), 3);
+    // The cache serves the same numbers (two solves a port).
+    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), 6);
     let again = dir.join("again.npz");
     assert!(bpm(g, &again, &cache_args).status.success());
     assert_eq!(read_c128(&again, "fields").1, fields);
@@ -88,8 +99,8 @@ fn basis_cache_port_and_model() {
     let out = bpm(g, &one, &["--no-cache", "--port", "2"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let (shape, port) = read_c128(&one, "fields");
-    assert_eq!(shape, [1, 48, 48]);
-    assert_eq!(port, fields[2 * 48 * 48..].to_vec());
+    assert_eq!(shape, [1, n, n]);
+    assert_eq!(port, fields[2 * (n * n) as usize..].to_vec());
     // A lantern model from the basis, as from the ideal one.
     let model = dir.join("model.npz");
     let out = lantern(&[

@@ -28,31 +28,44 @@ pub enum Fidelity {
         dz_um: f64,
         width_um: f64,
         pml_cells: usize,
+        /// Richardson's extrapolation from a second solve at dz/2 (`lantern bpm`'s default; 3x the
+        /// cost of one solve).
+        #[serde(default = "default_richardson")]
+        richardson: bool,
     },
 }
 
+fn default_richardson() -> bool {
+    BpmSettings::default().richardson
+}
+
 impl Fidelity {
-    /// The paper's BPM grid (1 um, dz = 50 um, 512 um, 8 PML cells).
+    /// `lantern bpm`'s default: the paper's grid (1 um, 512 um, 8 PML cells) at dz = 25 um,
+    /// extrapolated with a solve at 12.5 um.
     pub fn full() -> Self {
-        let s = BpmSettings::default();
+        Self::from_settings(&BpmSettings::default())
+    }
+
+    /// The level of a beam propagation's settings.
+    pub fn from_settings(s: &BpmSettings) -> Self {
         Self::Bpm {
             dx_um: s.dx_um,
             dz_um: s.dz_um,
             width_um: s.width_um,
             pml_cells: s.pml_cells,
+            richardson: s.richardson,
         }
     }
 
-    /// The default search level: a BPM on a grid 2x coarser across and along (2 um, dz = 100 um)
-    /// and 352 um wide, about 15x cheaper than the full one. It is biased (the paper's lantern
-    /// couples 0.75 of the flat PSF on it, 0.92 on the full grid), so the winner is verified on
-    /// the full grid; at dz = 200 um the scheme loses the guided power.
+    /// The default search level: one solve on a grid 2x coarser across (2 um at the large end)
+    /// at dz = 100 um, 352 um wide. It is biased, so the winner is verified on the full level.
     pub fn coarse() -> Self {
         Self::Bpm {
             dx_um: 2.0,
             dz_um: 100.0,
             width_um: 352.0,
             pml_cells: 8,
+            richardson: false,
         }
     }
 
@@ -61,8 +74,19 @@ impl Fidelity {
         match self {
             Self::Ideal { unitary_seed } => format!("ideal lantern (Haar unitary, seed {unitary_seed})"),
             Self::Bpm {
-                dx_um, dz_um, width_um, ..
-            } => format!("BPM on a {width_um} um grid at {dx_um} um, dz = {dz_um} um"),
+                dx_um,
+                dz_um,
+                width_um,
+                richardson,
+                ..
+            } => format!(
+                "BPM on a {width_um} um grid at {dx_um} um, dz = {dz_um} um{}",
+                if *richardson {
+                    format!(" extrapolated with dz = {} um", 0.5 * dz_um)
+                } else {
+                    String::new()
+                }
+            ),
         }
     }
 
@@ -73,6 +97,7 @@ impl Fidelity {
             dz_um,
             width_um,
             pml_cells,
+            richardson,
         } = self
         else {
             return Ok(None);
@@ -86,6 +111,7 @@ impl Fidelity {
             dz_um,
             width_um,
             pml_cells,
+            richardson,
             ..BpmSettings::default()
         };
         Ok(Some(

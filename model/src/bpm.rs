@@ -2,19 +2,21 @@
 //!
 //! The envelope `psi` of `E = psi exp(i k0 n0 z)` obeys `d psi / dz = (A_x + A_y) psi` with
 //! `A_x = i / (2 k0 n0) [d2/dx2 + V / 2]`, `A_y` likewise in y, `V = k0^2 (n^2 - n0^2)`. A step of
-//! `dz` is Crank-Nicolson with the Peaceman-Rachford ADI split (Hadley 1992), `n^2` at the step's
-//! midpoint: `(1 - X) psi* = (1 + Y) psi`, `(1 - Y) psi' = (1 + X) psi*` with `X = dz/2 A_x`,
-//! `Y = dz/2 A_y`, tridiagonal solves along x, then along y. Its splitting error is proportional
-//! to the change of `psi` over the step, so fields close to modes at the reference index are
-//! carried almost exactly at large steps. Each half is a Cayley transform of a skew-Hermitian
-//! operator, so without absorbing layers the scheme keeps `|(1 + Y) psi|` exactly and power
-//! cannot grow without bound; the power itself is conserved only to O(dz^2) (see BENCHMARKS.md
-//! for the measured budget). Perfectly matched layers are complex coordinate stretches
+//! `dz` applies Crank-Nicolson (Cayley) factors `C_X = (1 + X) (1 - X)^-1`, `X = dz/2 A_x` (a
+//! tridiagonal solve along x, then a tridiagonal product), and likewise `C_Y`, in a staggered
+//! composition ([`Propagator::propagate`]): the x factors at the steps' midpoints, the y factors
+//! at the boundaries between steps (half steps at the two ends). In the middle of a run this is
+//! the Peaceman-Rachford step; read whole it is symmetric, so the scheme is second order with an
+//! error even in `dz` (what Richardson extrapolation needs), and each factor is the Cayley
+//! transform of a skew-Hermitian operator, so without absorbing layers a run is exactly unitary:
+//! the power is conserved to rounding, never gained. A run read backwards is its own transpose,
+//! so back-propagation through the reversed structure gives exactly the transpose of the forward
+//! propagator (reciprocity to rounding). Perfectly matched layers are complex coordinate stretches
 //! `s = 1 + i sigma (depth / width)^2` over the outer cells of each side.
 //!
-//! Fields are stored as separate real and imaginary planes, row-major `[y][x]`; the x half runs on
-//! panels of rows transposed into the cache, so every sweep is a vector operation over whole rows,
-//! compiled for AVX-512 or AVX2 + FMA when the processor has them ([`multiversion!`]).
+//! Fields are stored as separate real and imaginary planes, row-major `[y][x]`; the x factor runs
+//! on panels of rows transposed into the cache, so every sweep is a vector operation over whole
+//! rows, compiled for AVX-512 or AVX2 + FMA when the processor has them ([`multiversion!`]).
 
 use num_complex::Complex64 as C64;
 
@@ -33,17 +35,44 @@ pub struct BpmSettings {
     pub pml_cells: usize,
     /// Peak of the PML stretch `sigma` (dimensionless).
     pub pml_strength: f64,
+    /// Richardson extrapolation: a basis is extrapolated from a solve at dz and one at dz/2
+    /// ([`crate::bpm_extrapolation`]), which cancels the scheme's second-order error (a lantern
+    /// basis's use of it).
+    #[serde(default = "yes")]
+    pub richardson: bool,
+    /// The transverse grid follows a taper: `dx_um` is its pitch at the large end, finer towards
+    /// the small end (a lantern basis's use of it).
+    #[serde(default = "yes")]
+    pub grid_follows_taper: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Default for BpmSettings {
-    /// The paper's grid: 1 um, dz = 50 um, 512 um wide, 8 PML cells a side.
+    /// The paper's grid (1 um, 512 um wide, 8 PML cells a side) at dz = 25 um, extrapolated with a
+    /// solve at 12.5 um: converged in the paper lantern's port intensities to 1e-3 (docs/validation.md).
     fn default() -> Self {
         Self {
             dx_um: 1.0,
-            dz_um: 50.0,
+            dz_um: 25.0,
             width_um: 512.0,
             pml_cells: 8,
             pml_strength: 1.2,
+            richardson: true,
+            grid_follows_taper: true,
+        }
+    }
+}
+
+impl BpmSettings {
+    /// The paper's own run: one solve at dz = 50 um on its grid.
+    pub fn paper() -> Self {
+        Self {
+            dz_um: 50.0,
+            richardson: false,
+            ..Self::default()
         }
     }
 }
@@ -186,8 +215,9 @@ impl Field {
     }
 }
 
-/// The x half's panel: `PANEL_ROWS` rows of `(1 + Y) psi` transposed (`[x][y]`), the `n^2`
-/// they see, and the explicit x product (first the panel's rows of `(1 + Y) psi` untransposed).
+/// The x factor's panel: `PANEL_ROWS` rows of the field transposed (`[x][y]`), the `n^2` they see,
+/// and the explicit x product (first, when the y factor ends there, the panel's rows of
+/// `(1 + Y) psi` untransposed).
 #[derive(Debug, Clone)]
 struct Panel {
     re: Vec<f64>,
@@ -205,12 +235,33 @@ pub struct Propagator {
     n0: f64,
     dz: f64,
     axis: Axis,
-    /// The right side of the y half, then its solution, swapped into the field.
+    /// The x factor's result, on which the y factor may run in place.
     rhs: Field,
     panel: Panel,
     /// Thomas factors `c'` of one strip of a solve, `[n][STRIP]`.
     factors_re: Vec<f64>,
     factors_im: Vec<f64>,
+    /// `n^2` at the boundary between steps, at a step's midpoint and at the next one's.
+    boundary_n2: Vec<f64>,
+    midpoint_n2: Vec<f64>,
+    next_n2: Vec<f64>,
+}
+
+/// What the operator of a factor is made with at its point of the run: the reference index and
+/// the grid's pitch there (the transverse grid may follow a taper; the differences are taken in
+/// pixels and scaled by `1 / pitch^2`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reference {
+    pub n0: f64,
+    pub pitch_um: f64,
+}
+
+/// A point along a run where the index profile is needed, counted in the direction of travel:
+/// the boundary before step `k` (`k = steps` the end) or the midpoint of step `k`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepPoint {
+    Boundary(usize),
+    Midpoint(usize),
 }
 
 impl Propagator {
@@ -224,7 +275,7 @@ impl Propagator {
         let n = grid.nx;
         let panel_plane = || vec![0.0; n * PANEL_ROWS];
         Ok(Self {
-            axis: Axis::new(n, settings.dx_um, settings.pml_cells, settings.pml_strength),
+            axis: Axis::new(n, 1.0, settings.pml_cells, settings.pml_strength),
             grid,
             k0,
             n0,
@@ -239,6 +290,9 @@ impl Propagator {
             },
             factors_re: vec![0.0; n * STRIP],
             factors_im: vec![0.0; n * STRIP],
+            boundary_n2: vec![0.0; n * n],
+            midpoint_n2: vec![0.0; n * n],
+            next_n2: vec![0.0; n * n],
         })
     }
 
@@ -252,34 +306,114 @@ impl Propagator {
         self.dz
     }
 
-    /// Advances `field` by one step through the index profile `index_squared` (`n^2` at the
-    /// step's midpoint).
+    /// The reference index it was made with.
+    pub fn n0(&self) -> f64 {
+        self.n0
+    }
+
+    /// Propagates `field` over steps of the lengths `steps_um`, in the order of travel:
+    /// `C_Y(b_n) C_X(m_n-1) C_Y(b_n-1) ... C_Y(b_1) C_X(m_0) C_Y(b_0)`, `C_X(m_k)` the Cayley factor
+    /// of x over step k with `n^2` at its midpoint, `C_Y(b_k)` that of y over half of each step
+    /// beside the boundary `b_k` with `n^2` there. `index_at` writes `n^2` at a point of the run and
+    /// returns the reference index there; `after_step` sees the field after each step's x factor, a
+    /// unitary image of the field.
     ///
-    /// The x half runs on panels of `PANEL_ROWS` rows transposed into the cache, where x runs
-    /// across rows: the product `(1 + Y) psi` of the panel's rows, the solve of
-    /// `(1 - X) psi* = (1 + Y) psi` and the product `(1 + X) psi*` happen there, and only the
-    /// last goes back to a plane, the right side of the y half's solve.
-    pub fn step(&mut self, field: &mut Field, index_squared: &[f64]) {
+    /// Each y factor's product `(1 + Y) chi` is made inside the next x factor's panels, transposed
+    /// into the cache with the solve of `(1 - X) chi' = (1 + Y) chi` and the product `(1 + X) chi'`:
+    /// a step costs two tridiagonal solves and two products, as a Peaceman-Rachford step.
+    pub fn propagate(
+        &mut self,
+        field: &mut Field,
+        steps_um: &[f64],
+        index_at: &mut dyn FnMut(StepPoint, &mut [f64]) -> Reference,
+        after_step: &mut dyn FnMut(&Field),
+    ) {
         let n = self.grid.nx;
         assert_eq!(field.n, n, "BPM field: {} pixels across on a grid of {n}", field.n);
+        let Some(&last) = steps_um.last() else {
+            return;
+        };
+        let (mut boundary, mut midpoint, mut next) = (
+            std::mem::take(&mut self.boundary_n2),
+            std::mem::take(&mut self.midpoint_n2),
+            std::mem::take(&mut self.next_n2),
+        );
+        let mut boundary_n0 = index_at(StepPoint::Boundary(0), &mut boundary);
+        let mut midpoint_n0 = index_at(StepPoint::Midpoint(0), &mut midpoint);
+        let mut y_dz = 0.5 * steps_um[0];
+        self.y_solve(field, &boundary, y_dz, boundary_n0);
+        for (k, &dz) in steps_um.iter().enumerate() {
+            self.x_factor(field, (&boundary, y_dz, boundary_n0), (&midpoint, dz, midpoint_n0));
+            std::mem::swap(&mut field.re, &mut self.rhs.re);
+            std::mem::swap(&mut field.im, &mut self.rhs.im);
+            after_step(field);
+            if k + 1 < steps_um.len() {
+                // An interior boundary: the mean of the two midpoints beside it.
+                let next_n0 = index_at(StepPoint::Midpoint(k + 1), &mut next);
+                for ((b, m), x) in boundary.iter_mut().zip(&midpoint).zip(&next) {
+                    *b = 0.5 * (m + x);
+                }
+                boundary_n0 = Reference {
+                    n0: 0.5 * (midpoint_n0.n0 + next_n0.n0),
+                    pitch_um: 0.5 * (midpoint_n0.pitch_um + next_n0.pitch_um),
+                };
+                std::mem::swap(&mut midpoint, &mut next);
+                midpoint_n0 = next_n0;
+            } else {
+                boundary_n0 = index_at(StepPoint::Boundary(k + 1), &mut boundary);
+            }
+            y_dz = 0.5 * (dz + steps_um.get(k + 1).copied().unwrap_or(0.0));
+            self.y_solve(field, &boundary, y_dz, boundary_n0);
+        }
+        let end = HalfStep::new(&self.axis, 0.5 * last, self.k0, boundary_n0);
+        stencil_rows(end, &boundary, n, field.planes(), self.rhs.planes_mut(), 0..n);
+        std::mem::swap(&mut field.re, &mut self.rhs.re);
+        std::mem::swap(&mut field.im, &mut self.rhs.im);
+        (self.boundary_n2, self.midpoint_n2, self.next_n2) = (boundary, midpoint, next);
+    }
+
+    /// The solve `(1 - Y) chi = psi` of a y factor over `dz`, in place (its product is made in the
+    /// next x factor's panels).
+    fn y_solve(&mut self, field: &mut Field, index_squared: &[f64], dz: f64, reference: Reference) {
+        let n = self.grid.nx;
         assert_eq!(index_squared.len(), n * n, "BPM index profile: {n} x {n} values");
-        let op = HalfStep::new(&self.axis, self.dz, self.k0, self.n0);
+        let op = HalfStep::new(&self.axis, dz, self.k0, reference);
+        implicit_rows(
+            op,
+            index_squared,
+            n,
+            &mut field.planes_mut(),
+            &mut self.factors_re,
+            &mut self.factors_im,
+        );
+    }
+
+    /// The x factor `(1 + X) (1 - X)^-1` through `index_squared` applied to `(1 + Y) field`, the
+    /// end of a y factor over `y_weight` steps through `y_index_squared` whose solve is done, panel
+    /// by panel, into `rhs`.
+    fn x_factor(
+        &mut self,
+        field: &Field,
+        (y_index_squared, y_dz, y_n0): (&[f64], f64, Reference),
+        (index_squared, dz, n0): (&[f64], f64, Reference),
+    ) {
+        let n = self.grid.nx;
+        assert_eq!(index_squared.len(), n * n, "BPM index profile: {n} x {n} values");
+        let op = HalfStep::new(&self.axis, dz, self.k0, n0);
+        let y_op = HalfStep::new(&self.axis, y_dz, self.k0, y_n0);
         let panel = &mut self.panel;
         for y0 in (0..n).step_by(PANEL_ROWS) {
             let width = PANEL_ROWS.min(n - y0);
-            // (1 + Y) psi on the panel's rows, transposed into the panel.
+            let dst = (&mut panel.re[..], &mut panel.im[..]);
+            // (1 + Y) chi on the panel's rows, transposed into the panel.
             let rows = PlanesMut {
                 re: &mut panel.out_re,
                 im: &mut panel.out_im,
                 stride: n,
                 width: n,
             };
-            stencil_rows(op, index_squared, n, field.planes(), rows, y0..y0 + width);
-            let (src, dst) = (
-                (&panel.out_re[..], &panel.out_im[..]),
-                (&mut panel.re[..], &mut panel.im[..]),
-            );
-            transpose_planes(src, n, dst, PANEL_ROWS, width, n);
+            stencil_rows(y_op, y_index_squared, n, field.planes(), rows, y0..y0 + width);
+            transpose_planes((&panel.out_re[..], &panel.out_im[..]), n, dst, PANEL_ROWS, width, n);
             transpose_block(
                 &index_squared[y0 * n..],
                 n,
@@ -288,7 +422,7 @@ impl Propagator {
                 width,
                 n,
             );
-            // (1 - X) psi* = (1 + Y) psi, then (1 + X) psi* into the right side of the y half.
+            // (1 - X) chi = psi, then (1 + X) chi into `rhs`.
             let n2 = &panel.index_squared[..];
             let mut psi = PlanesMut {
                 re: &mut panel.re,
@@ -310,25 +444,6 @@ impl Propagator {
             );
             transpose_planes(src, PANEL_ROWS, dst, n, n, width);
         }
-        // (1 - Y) psi' = (1 + X) psi*.
-        implicit_rows(
-            op,
-            index_squared,
-            n,
-            &mut self.rhs.planes_mut(),
-            &mut self.factors_re,
-            &mut self.factors_im,
-        );
-        std::mem::swap(&mut field.re, &mut self.rhs.re);
-        std::mem::swap(&mut field.im, &mut self.rhs.im);
-    }
-
-    /// What a lossless step through `index_squared` keeps exactly: `sum |(1 + Y) psi|^2 dx^2`.
-    pub fn invariant(&mut self, field: &Field, index_squared: &[f64]) -> f64 {
-        let n = field.n;
-        let op = HalfStep::new(&self.axis, self.dz, self.k0, self.n0);
-        stencil_rows(op, index_squared, n, field.planes(), self.rhs.planes_mut(), 0..n);
-        self.rhs.norm_sqr() * self.grid.weight()
     }
 
     /// Power of the field on the grid, `sum |psi|^2 dx^2`.
@@ -343,29 +458,35 @@ impl Propagator {
 struct HalfStep<'a> {
     axis: &'a Axis,
     a: C64,
+    /// `1 / pitch^2`: the axis's differences are in pixels.
+    laplacian: f64,
     half_k2: f64,
     n0_sq: f64,
 }
 
 impl<'a> HalfStep<'a> {
     /// Half a step `dz` of the operator along `axis` at `k0` and reference index `n0`.
-    fn new(axis: &'a Axis, dz: f64, k0: f64, n0: f64) -> Self {
+    fn new(axis: &'a Axis, dz: f64, k0: f64, reference: Reference) -> Self {
+        let n0 = reference.n0;
         Self {
             axis,
             a: C64::new(0.0, dz / (4.0 * k0 * n0)),
+            laplacian: 1.0 / (reference.pitch_um * reference.pitch_um),
             half_k2: 0.5 * k0 * k0,
             n0_sq: n0 * n0,
         }
     }
 
-    /// Row `i`'s `[diagonal, lower, upper]` coefficients of `1 + sign a (D + V/2)` and the slope of
-    /// the diagonal's imaginary part in `n^2`: diagonal `d + i slope n^2`.
+    /// Row `i`'s `[diagonal, lower, upper]` coefficients of `1 + sign a (D + V/2)`, the diagonal's
+    /// part that does not depend on `n^2`, and the slope of its imaginary part in `n^2`: diagonal
+    /// `d + i slope n^2`.
     #[inline(always)]
     fn row(&self, i: usize, sign: f64) -> ([C64; 3], f64) {
         let a = self.a * sign;
         let slope = a.im * self.half_k2;
-        let d = C64::new(1.0, -slope * self.n0_sq) + a * self.axis.diag[i];
-        ([d, a * self.axis.lower[i], a * self.axis.upper[i]], slope)
+        let b = a * self.laplacian;
+        let d = C64::new(1.0, -slope * self.n0_sq) + b * self.axis.diag[i];
+        ([d, b * self.axis.lower[i], b * self.axis.upper[i]], slope)
     }
 }
 
@@ -569,5 +690,131 @@ fn backward_row<const FMA: bool>([cr, ci]: [&[f64]; 2], [nre, nim]: [&[f64]; 2],
     for x in 0..w {
         re[x] = madd::<FMA>(-cr[x], nre[x], madd::<FMA>(ci[x], nim[x], re[x]));
         im[x] = madd::<FMA>(-cr[x], nim[x], madd::<FMA>(-ci[x], nre[x], im[x]));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The matrix `1 + sign a (D + V/2)` of one line (row `j` along x, or column `j` along y),
+    /// dense.
+    fn line_matrix(op: &HalfStep, n2: &[f64], n: usize, j: usize, along_x: bool, sign: f64) -> Vec<Vec<C64>> {
+        let mut m = vec![vec![C64::default(); n]; n];
+        for (i, row) in m.iter_mut().enumerate() {
+            let p = if along_x { j * n + i } else { i * n + j };
+            row[i] = 1.0 + sign * op.a * (op.laplacian * op.axis.diag[i] + op.half_k2 * (n2[p] - op.n0_sq));
+            if i > 0 {
+                row[i - 1] = sign * op.a * op.laplacian * op.axis.lower[i];
+            }
+            if i + 1 < n {
+                row[i + 1] = sign * op.a * op.laplacian * op.axis.upper[i];
+            }
+        }
+        m
+    }
+
+    fn line(n: usize, j: usize, along_x: bool) -> Vec<usize> {
+        (0..n).map(|i| if along_x { j * n + i } else { i * n + j }).collect()
+    }
+
+    /// `(1 + a (D + V/2)) psi` along x (`along_x`) or y, plainly.
+    fn apply(op: &HalfStep, n2: &[f64], psi: &[C64], n: usize, along_x: bool) -> Vec<C64> {
+        let mut out = vec![C64::default(); n * n];
+        for j in 0..n {
+            let m = line_matrix(op, n2, n, j, along_x, 1.0);
+            let idx = line(n, j, along_x);
+            for (i, &p) in idx.iter().enumerate() {
+                out[p] = idx.iter().enumerate().map(|(c, &q)| m[i][c] * psi[q]).sum();
+            }
+        }
+        out
+    }
+
+    /// Solves `(1 - a (D + V/2)) chi = psi` along one axis by dense Gaussian elimination, plainly.
+    fn solve(op: &HalfStep, n2: &[f64], psi: &[C64], n: usize, along_x: bool) -> Vec<C64> {
+        let mut out = vec![C64::default(); n * n];
+        for j in 0..n {
+            let mut m = line_matrix(op, n2, n, j, along_x, -1.0);
+            let idx = line(n, j, along_x);
+            let mut r: Vec<C64> = idx.iter().map(|&p| psi[p]).collect();
+            for c in 0..n {
+                let (pivot_rows, rest) = m.split_at_mut(c + 1);
+                let pivot = &pivot_rows[c];
+                for (i, row) in rest.iter_mut().enumerate() {
+                    let f = row[c] / pivot[c];
+                    for (x, &v) in row[c..].iter_mut().zip(&pivot[c..]) {
+                        *x -= f * v;
+                    }
+                    let v = r[c];
+                    r[c + 1 + i] -= f * v;
+                }
+            }
+            for i in (0..n).rev() {
+                let tail: C64 = (i + 1..n).map(|k| m[i][k] * r[k]).sum();
+                r[i] = (r[i] - tail) / m[i][i];
+            }
+            for (i, &p) in idx.iter().enumerate() {
+                out[p] = r[i];
+            }
+        }
+        out
+    }
+
+    /// The vectorised panels and strips compute exactly the factors
+    /// `C_Y(1/2; b_2) C_X(m_1) C_Y(1; b_1) C_X(m_0) C_Y(1/2; b_0)` written plainly, absorbing
+    /// layers included, on a grid that is not a multiple of the panel.
+    #[test]
+    fn a_run_equals_the_plain_factors() {
+        let settings = BpmSettings {
+            dx_um: 1.0,
+            dz_um: 30.0,
+            width_um: 37.0,
+            pml_cells: 4,
+            ..BpmSettings::default()
+        };
+        let mut prop = Propagator::new(&settings, 1.55, 1.45).unwrap();
+        let n = prop.grid().nx;
+        let profile = |seed: usize| -> Vec<f64> {
+            (0..n * n)
+                .map(|p| 1.45f64.powi(2) + 0.01 * (((p + seed) * 7 % 13) as f64 / 13.0))
+                .collect()
+        };
+        let psi: Vec<C64> = (0..n * n)
+            .map(|p| C64::new(((p * 5 % 11) as f64).sin(), ((p * 3 % 17) as f64).cos()))
+            .collect();
+        let m = [profile(3), profile(4)];
+        let mean: Vec<f64> = m[0].iter().zip(&m[1]).map(|(a, b)| 0.5 * (a + b)).collect();
+        let b = [profile(0), mean, profile(2)];
+        let reference = Reference {
+            n0: prop.n0,
+            pitch_um: 1.0,
+        };
+        {
+            let ops = |w: f64| HalfStep::new(&prop.axis, w * prop.dz, prop.k0, reference);
+            let (full, half) = (ops(1.0), ops(0.5));
+            let factor = |v: &[C64], n2: &[f64], op: &HalfStep, along_x: bool| {
+                apply(op, n2, &solve(op, n2, v, n, along_x), n, along_x)
+            };
+            let mut want = factor(&psi, &b[0], &half, false);
+            want = factor(&factor(&want, &m[0], &full, true), &b[1], &full, false);
+            want = factor(&factor(&want, &m[1], &full, true), &b[2], &half, false);
+            let mut field = Field::from_complex(n, &psi);
+            let mut index_at = |point: StepPoint, out: &mut [f64]| {
+                match point {
+                    StepPoint::Boundary(k) => out.copy_from_slice(&b[k]),
+                    StepPoint::Midpoint(k) => out.copy_from_slice(&m[k]),
+                }
+                Reference {
+                    n0: 1.45,
+                    pitch_um: 1.0,
+                }
+            };
+            let dz = prop.dz;
+            prop.propagate(&mut field, &[dz, dz], &mut index_at, &mut |_| {});
+            let got = field.to_complex();
+            let worst = got.iter().zip(&want).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+            assert!(worst < 1e-12, "off by {worst:e}");
+        }
     }
 }

@@ -154,7 +154,7 @@ impl LanternGeometry {
         );
         let contrast = self.core_index.powi(2) - self.cladding_index.powi(2);
         for c in &self.cores {
-            add_disk(grid, c.x_um * s, c.y_um * s, c.radius_um * s, contrast, out);
+            add_core(grid, c.x_um * s, c.y_um * s, c.radius_um * s, contrast, out);
         }
     }
 }
@@ -194,14 +194,91 @@ fn add_disk(grid: &Grid, cx: f64, cy: f64, r: f64, value: f64, out: &mut [f64]) 
     }
 }
 
+/// Adds a core: by the area of each pixel inside it ([`add_disk`]) when its radius is two pixels
+/// or more, by the tent weights ([`add_disk_tent`]) when one pixel or less, and by a smooth blend
+/// of both between. The area is exact either way; the tent keeps the centroid of a core smaller
+/// than a pixel (the pixel areas would pull it to the pixel's centre: an error of first order in
+/// the pitch, which the taper sweeps across every core), the areas smooth a resolved core less
+/// (the tent's extra spread of a pixel moves the paper's single-mode core's LP01 index by 1.3e-4
+/// on the 1 um grid, the areas by 4e-5).
+fn add_core(grid: &Grid, cx: f64, cy: f64, r: f64, value: f64, out: &mut [f64]) {
+    let t = (r / grid.delta - 1.0).clamp(0.0, 1.0);
+    let areas = t * t * (3.0 - 2.0 * t);
+    if areas > 0.0 {
+        add_disk(grid, cx, cy, r, value * areas, out);
+    }
+    if areas < 1.0 {
+        add_disk_tent(grid, cx, cy, r, value * (1.0 - areas), out);
+    }
+}
+
+/// Adds `value` times the disk spread onto the pixels with the tent (bilinear) weights,
+/// `(1 / dx^2) int_disk T(x - x_p) T(y - y_p)`, `T(t) = max(0, 1 - |t| / dx)`: the pixels hold
+/// exactly the disk's area and its centroid, wherever it lies (a disk smaller than a pixel is not
+/// moved to the pixel's centre, as by the area of each pixel inside it, [`add_disk`]), so a core
+/// that the taper shrinks below the grid's pitch keeps its place and its strength: second order in
+/// the pitch.
+fn add_disk_tent(grid: &Grid, cx: f64, cy: f64, r: f64, value: f64, out: &mut [f64]) {
+    let d = grid.delta;
+    let to_index = |c: f64, c0: f64, n: usize| -> usize { (((c - c0) / d).floor().max(0.0) as usize).min(n - 1) };
+    let (ix0, ix1) = (
+        to_index(cx - r - d, grid.x0, grid.nx),
+        to_index(cx + r + d, grid.x0, grid.nx) + 1,
+    );
+    let (iy0, iy1) = (
+        to_index(cy - r - d, grid.y0, grid.ny),
+        to_index(cy + r + d, grid.y0, grid.ny) + 1,
+    );
+    for iy in iy0..=iy1.min(grid.ny - 1) {
+        let py = grid.y(iy) - cy;
+        for ix in ix0..=ix1.min(grid.nx - 1) {
+            let px = grid.x(ix) - cx;
+            let mut weight = 0.0;
+            // Four quadrants of the tent's support, each weighted (1 - |x - px|/d)(1 - |y - py|/d).
+            for sx in [-1.0, 1.0] {
+                for sy in [-1.0, 1.0] {
+                    let (xa, xb) = if sx > 0.0 { (px, px + d) } else { (px - d, px) };
+                    let (ya, yb) = if sy > 0.0 { (py, py + d) } else { (py - d, py) };
+                    let [area, mx, my, mxy] = square_disk_moments(xa, xb, ya, yb, r);
+                    // (1 - sx (x - px)/d) = (1 + sx px/d) - (sx/d) x, likewise in y.
+                    let (ax, bx) = (1.0 + sx * px / d, -sx / d);
+                    let (ay, by) = (1.0 + sy * py / d, -sy / d);
+                    weight += ax * ay * area + ax * by * my + bx * ay * mx + bx * by * mxy;
+                }
+            }
+            out[iy * grid.nx + ix] += value * weight / (d * d);
+        }
+    }
+}
+
 /// Exact area of `[xa, xb] x [ya, yb]` inside the disk of radius `r` at the origin: the integral
 /// over x of the clipped chord, piecewise analytic between the points where the chord's ends cross
 /// the rectangle's edges (`int sqrt(r^2 - x^2) dx = (x sqrt(r^2 - x^2) + r^2 asin(x / r)) / 2`).
 pub fn square_disk_overlap(xa: f64, xb: f64, ya: f64, yb: f64, r: f64) -> f64 {
+    square_disk_moments(xa, xb, ya, yb, r)[0]
+}
+
+/// The moments `[int 1, int x, int y, int x y]` of `[xa, xb] x [ya, yb]` inside the disk of
+/// radius `r` at the origin: over x, the clipped chord `[lo, hi]` integrated in y
+/// (`hi - lo`, `(hi^2 - lo^2) / 2`), piecewise analytic between the points where the chord's ends
+/// cross the rectangle's edges, with `h = sqrt(r^2 - x^2)`: `int h = (x h + r^2 asin(x / r)) / 2`,
+/// `int x h = -h^3 / 3`, `int h^2 = r^2 x - x^3 / 3`, `int x h^2 = r^2 x^2 / 2 - x^4 / 4`.
+pub fn square_disk_moments(xa: f64, xb: f64, ya: f64, yb: f64, r: f64) -> [f64; 4] {
     let half_chord = |x: f64| (r * r - x * x).max(0.0).sqrt();
-    let primitive = |x: f64| {
-        let x = x.clamp(-r, r);
+    let clamp = |x: f64| x.clamp(-r, r);
+    // Primitives of h, x h, h^2, x h^2 (x clamped to the disk).
+    let p_h = |x: f64| {
+        let x = clamp(x);
         0.5 * (x * half_chord(x) + r * r * (x / r).asin())
+    };
+    let p_xh = |x: f64| -half_chord(clamp(x)).powi(3) / 3.0;
+    let p_h2 = |x: f64| {
+        let x = clamp(x);
+        r * r * x - x * x * x / 3.0
+    };
+    let p_xh2 = |x: f64| {
+        let x = clamp(x);
+        0.5 * r * r * x * x - 0.25 * x * x * x * x
     };
     let (hy_a, hy_b) = (half_chord(ya), half_chord(yb));
     let mut cuts = [xa, xb, hy_a, -hy_a, hy_b, -hy_b, r, -r];
@@ -209,7 +286,7 @@ pub fn square_disk_overlap(xa: f64, xb: f64, ya: f64, yb: f64, r: f64) -> f64 {
         *c = c.clamp(xa, xb);
     }
     cuts.sort_unstable_by(f64::total_cmp);
-    let mut total = 0.0;
+    let mut total = [0.0; 4];
     for w in cuts.windows(2) {
         let (a, b) = (w[0], w[1]);
         if b <= a {
@@ -223,21 +300,32 @@ pub fn square_disk_overlap(xa: f64, xb: f64, ya: f64, yb: f64, r: f64) -> f64 {
         // Upper end: the chord (+h) or the edge yb; lower end: -h or ya.
         let upper_is_chord = h < yb;
         let lower_is_chord = -h > ya;
-        let upper = if upper_is_chord {
-            primitive(b) - primitive(a)
-        } else {
-            yb * (b - a)
-        };
-        let lower = if lower_is_chord {
-            -(primitive(b) - primitive(a))
-        } else {
-            ya * (b - a)
-        };
         let top_mid = if upper_is_chord { h } else { yb };
         let bottom_mid = if lower_is_chord { -h } else { ya };
-        if top_mid > bottom_mid {
-            total += upper - lower;
+        if top_mid <= bottom_mid {
+            continue;
         }
+        let (dx1, dx2) = (b - a, 0.5 * (b * b - a * a));
+        // int over [a, b] of (1, x) times (end, end^2 / 2) for each end.
+        let end = |chord: bool, sign: f64, edge: f64| -> [f64; 4] {
+            if chord {
+                [
+                    sign * (p_h(b) - p_h(a)),
+                    sign * (p_xh(b) - p_xh(a)),
+                    0.5 * (p_h2(b) - p_h2(a)),
+                    0.5 * (p_xh2(b) - p_xh2(a)),
+                ]
+            } else {
+                [edge * dx1, edge * dx2, 0.5 * edge * edge * dx1, 0.5 * edge * edge * dx2]
+            }
+        };
+        let top = end(upper_is_chord, 1.0, yb);
+        let bottom = end(lower_is_chord, -1.0, ya);
+        // [hi - lo, x (hi - lo), (hi^2 - lo^2) / 2, x (hi^2 - lo^2) / 2].
+        total[0] += top[0] - bottom[0];
+        total[1] += top[1] - bottom[1];
+        total[2] += top[2] - bottom[2];
+        total[3] += top[3] - bottom[3];
     }
     total
 }
@@ -257,6 +345,51 @@ mod tests {
         // Half plane cut: the strip x in [0.5, 2] of the unit disk: a circular segment.
         let segment = (pi / 3.0) - 0.5 * 3f64.sqrt() / 2.0;
         assert!((square_disk_overlap(0.5, 2.0, -2.0, 2.0, 1.0) - segment).abs() < 1e-14);
+    }
+
+    /// The moments of a rectangle inside a disk against a fine midpoint sum, and the tent-spread
+    /// disk's area and centroid exactly, for a disk smaller than a pixel off the pixel centres.
+    #[test]
+    fn disk_moments_and_the_tent_spread_disk() {
+        let (xa, xb, ya, yb, r) = (-0.3, 0.9, -0.8, 0.45, 1.0);
+        let m = square_disk_moments(xa, xb, ya, yb, r);
+        let k = 2000;
+        let mut sum = [0.0; 4];
+        for i in 0..k {
+            for j in 0..k {
+                let x = xa + (i as f64 + 0.5) * (xb - xa) / k as f64;
+                let y = ya + (j as f64 + 0.5) * (yb - ya) / k as f64;
+                if x * x + y * y < r * r {
+                    let w = (xb - xa) * (yb - ya) / (k * k) as f64;
+                    for (s, v) in sum.iter_mut().zip([1.0, x, y, x * y]) {
+                        *s += w * v;
+                    }
+                }
+            }
+        }
+        for (a, b) in m.iter().zip(sum) {
+            assert!((a - b).abs() < 2e-5, "moments {m:?} against {sum:?}");
+        }
+        let grid = Grid::cell_centred(16, 16.0);
+        for (cx, cy, r) in [(0.31, -0.27, 0.2), (2.9, 1.45, 0.7), (-3.3, 2.1, 2.6)] {
+            let mut out = vec![0.0; grid.len()];
+            add_disk_tent(&grid, cx, cy, r, 1.0, &mut out);
+            let (mut area, mut x, mut y) = (0.0, 0.0, 0.0);
+            for (p, v) in out.iter().enumerate() {
+                let (px, py) = (grid.x(p % 16), grid.y(p / 16));
+                area += v;
+                x += v * px;
+                y += v * py;
+            }
+            let exact = std::f64::consts::PI * r * r;
+            assert!((area - exact).abs() < 1e-12, "area {area} against {exact}");
+            assert!(
+                (x / area - cx).abs() < 1e-12 && (y / area - cy).abs() < 1e-12,
+                "centroid ({}, {})",
+                x / area,
+                y / area
+            );
+        }
     }
 
     #[test]

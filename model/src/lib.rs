@@ -8,6 +8,7 @@ pub mod array_io;
 mod atan2;
 pub mod bpm;
 pub mod bpm_basis;
+pub mod bpm_extrapolation;
 pub mod dense;
 pub mod error;
 pub mod fibre_modes;

@@ -1,11 +1,17 @@
-//! The beam-propagated basis of a lantern: convergence in dz and dx on a small lantern, the
-//! paper's lantern in an ignored (long) test.
+//! The beam-propagated basis of a lantern against what must hold: it converges in what the ports
+//! see (port intensities on random screens and the Jacobian at flat, at dz and dz/2), no port
+//! leaves the lantern with more power than it was launched with, forward propagation agrees with
+//! the basis (reciprocity), mirrored ports equal their own propagation. The paper's lantern in
+//! ignored (long) tests.
 
 use lantern_model::bpm::BpmSettings;
 use lantern_model::bpm_basis::BasisRun;
 use lantern_model::input_basis::InputBasis;
 use lantern_model::lantern_geometry::{Core, LanternGeometry, TaperProfile};
-use lantern_model::{C64, Grid};
+use lantern_model::model_comparison::{ModelComparison, compare_models};
+use lantern_model::{C64, Injection, LanternModel, LanternOptics};
+use rand::rngs::StdRng;
+use rand::{RngExt, SeedableRng};
 
 /// A 3-port lantern, 6 mm long, tapered by 4.
 fn small_lantern() -> LanternGeometry {
@@ -27,20 +33,23 @@ fn small_lantern() -> LanternGeometry {
     }
 }
 
-fn basis(geometry: &LanternGeometry, dx_um: f64, dz_um: f64) -> InputBasis {
-    let run = BasisRun {
-        geometry: geometry.clone(),
+/// The small lantern's run on a 128 um grid, the entrance's 64 um kept.
+fn small_run(settings: BpmSettings) -> BasisRun {
+    BasisRun {
+        geometry: small_lantern(),
         settings: BpmSettings {
-            dx_um,
-            dz_um,
             width_um: 128.0,
-            ..BpmSettings::default()
+            ..settings
         },
         reference_index: None,
         window_um: 64.0,
     }
     .validated()
-    .unwrap();
+    .unwrap()
+}
+
+/// The basis of a run.
+fn basis(run: &BasisRun) -> InputBasis {
     let (window, _) = run.window().unwrap();
     let fields: Vec<C64> = run
         .propagate_all(None, &|| {})
@@ -48,93 +57,267 @@ fn basis(geometry: &LanternGeometry, dx_um: f64, dz_um: f64) -> InputBasis {
         .into_iter()
         .flat_map(|p| p.field)
         .collect();
-    InputBasis::new(window, fields, vec!["p".into(); geometry.ports()]).unwrap()
+    InputBasis::new(window, fields, vec!["p".into(); run.geometry.ports()]).unwrap()
 }
 
-/// Samples `b` (on a grid of pitch `factor` times finer) at the pixel centres of `coarse` by
-/// averaging `factor x factor` blocks.
-fn coarsen(b: &InputBasis, coarse: &Grid, factor: usize) -> InputBasis {
-    let mut fields = Vec::new();
-    for k in 0..b.len() {
-        let f = b.field(k);
-        for iy in 0..coarse.ny {
-            for ix in 0..coarse.nx {
-                let mut sum = C64::default();
-                for dy in 0..factor {
-                    for dx in 0..factor {
-                        sum += f[(iy * factor + dy) * b.grid.nx + ix * factor + dx];
-                    }
+/// The lantern model of a basis behind f/3 (the small lantern's entrance), sensing Noll 2..6.
+fn model(basis: InputBasis) -> LanternModel {
+    let n = basis.len();
+    let mut identity = vec![C64::default(); n * n];
+    for p in 0..n {
+        identity[p * n + p] = C64::new(1.0, 0.0);
+    }
+    let injection = Injection {
+        f_number: 3.0,
+        ..Injection::default()
+    };
+    LanternOptics::new(injection, &[2, 3, 4, 5, 6], basis, identity)
+        .unwrap()
+        .collapse()
+        .unwrap()
+}
+
+/// 300 screens of the paper's draw (RMS uniform in [0, 1] rad) over `m` modes.
+fn screens(m: usize) -> Vec<f64> {
+    let mut rng = StdRng::seed_from_u64(7);
+    (0..300)
+        .flat_map(|_| {
+            let c: Vec<f64> = (0..m).map(|_| rng.random_range(-1.0..1.0)).collect();
+            let norm = c.iter().map(|v| v * v).sum::<f64>().sqrt();
+            let rms: f64 = rng.random_range(0.0..1.0);
+            c.into_iter().map(move |v| v * rms / norm)
+        })
+        .collect()
+}
+
+fn compare(a: &LanternModel, b: &LanternModel) -> ModelComparison {
+    compare_models(a, b, &screens(b.n_modes())).unwrap()
+}
+
+/// In what the ports see, the small lantern's basis converges at second order in dz with one
+/// solve, and faster with the default extrapolation, which halving dz moves by less than 1e-3.
+#[test]
+fn small_lantern_basis_converges_in_port_intensities() {
+    let model_at = |dz_um: f64, richardson: bool| {
+        model(basis(&small_run(BpmSettings {
+            dz_um,
+            richardson,
+            ..BpmSettings::default()
+        })))
+    };
+    let plain: Vec<LanternModel> = [50.0, 25.0, 12.5].iter().map(|&dz| model_at(dz, false)).collect();
+    let (d1, d2) = (compare(&plain[0], &plain[1]), compare(&plain[1], &plain[2]));
+    let ratio = d1.intensity_median / d2.intensity_median;
+    println!(
+        "one solve: 50 vs 25 um {:.3e} (median), 25 vs 12.5 um {:.3e}: ratio {ratio:.2}",
+        d1.intensity_median, d2.intensity_median
+    );
+    assert!((3.0..6.0).contains(&ratio), "not second order: ratio {ratio}");
+    let dz = BpmSettings::default().dz_um;
+    let (default, half) = (model_at(dz, true), model_at(0.5 * dz, true));
+    let d = compare(&default, &half);
+    println!(
+        "extrapolated: {dz} vs {} um {:.3e} (median), {:.3e} (worst), Jacobian {:.3e}",
+        0.5 * dz,
+        d.intensity_median,
+        d.intensity_max,
+        d.jacobian_at_flat
+    );
+    assert!(d.intensity_median < 1e-3 && d.intensity_max < 5e-3, "{d:?}");
+    assert!(d.jacobian_at_flat < 1e-3, "{d:?}");
+    assert!(
+        d.intensity_median < d2.intensity_median / 4.0,
+        "the extrapolation gains little: {d:?}"
+    );
+}
+
+/// No port leaves with more power than it was launched with, in any solve; where nothing absorbs
+/// (no PML) the scheme keeps the power to 1e-9 along the whole taper, grid scaling included.
+#[test]
+fn power_never_exceeds_the_launch() {
+    for pml_strength in [1.2, 0.0] {
+        let run = small_run(BpmSettings {
+            dz_um: 50.0,
+            pml_strength,
+            ..BpmSettings::default()
+        });
+        for port in run.propagate_all(None, &|| {}).unwrap() {
+            let worst = port.power_along_z.iter().copied().fold(0.0, f64::max);
+            assert!(worst <= 1.0 + 1e-12, "port {}: power {worst}", port.port);
+            if pml_strength == 0.0 {
+                for p in &port.power_at_entrance {
+                    assert!(
+                        (p - 1.0).abs() < 1e-9,
+                        "port {}: power {p} without absorption",
+                        port.port
+                    );
                 }
-                fields.push(sum / (factor * factor) as f64);
             }
         }
     }
-    InputBasis::new(coarse.clone(), fields, b.labels.clone()).unwrap()
 }
 
-/// Worst fraction of a field's power outside the span of the other basis.
-fn span_distance(a: &InputBasis, b: &InputBasis) -> f64 {
-    let q = b.orthonormalised().unwrap();
-    (0..a.len())
-        .map(|k| {
-            let f = a.field(k);
-            let projected = q.synthesize(&q.project(f));
-            let residual: f64 = f.iter().zip(&projected).map(|(x, y)| (x - y).norm_sqr()).sum();
-            residual / f.iter().map(|x| x.norm_sqr()).sum::<f64>()
-        })
-        .fold(0.0, f64::max)
-}
-
+/// Reciprocity to the solver's precision: an entrance field propagated forward to the single-mode
+/// end and read on each port's LP01 mode gives the amplitude the basis overlap gives, for each
+/// solve (one field, a focal spot with a random phase, on the tapered grid, PML included).
 #[test]
-fn small_lantern_basis_converges_in_dz_and_dx() {
-    let g = small_lantern();
-    let (b50, b25, b12) = (basis(&g, 1.0, 50.0), basis(&g, 1.0, 25.0), basis(&g, 1.0, 12.5));
-    let (d1, d2) = (span_distance(&b50, &b12), span_distance(&b25, &b12));
-    assert!(d2 < 1e-3, "halving dz from 25 um changes the span by {d2:e}");
-    assert!(d2 < d1 / 2.5, "dz convergence: {d1:e} then {d2:e}");
-    // Powers converge at second order too.
-    let power = |b: &InputBasis| -> Vec<f64> { b.gram().iter().step_by(b.len() + 1).map(|z| z.re).collect() };
-    let (p50, p25, p12) = (power(&b50), power(&b25), power(&b12));
-    for k in 0..3 {
-        let (e1, e2) = ((p50[k] - p12[k]).abs(), (p25[k] - p12[k]).abs());
-        assert!(e2 < e1 / 2.5, "port {k}: power {} {} {}", p50[k], p25[k], p12[k]);
+fn forward_propagation_agrees_with_the_basis() {
+    let run = small_run(BpmSettings {
+        dz_um: 100.0,
+        richardson: false,
+        ..BpmSettings::default()
+    });
+    let b = basis(&run);
+    let mut rng = StdRng::seed_from_u64(3);
+    let phase: Vec<f64> = (0..4).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let field: Vec<C64> = b.grid.evaluate(|x, y| {
+        let r2 = (x * x + y * y) / 36.0;
+        C64::from_polar(
+            (-r2).exp(),
+            phase[0] * x / 6.0 + phase[1] * y / 6.0 + phase[2] * r2 + phase[3] * x * y / 36.0,
+        )
+    });
+    let via_basis = b.project(&field);
+    let forward = run.forward_amplitudes(&field).unwrap();
+    let scale = via_basis.iter().map(|z| z.norm()).fold(0.0, f64::max);
+    let mut worst = 0.0f64;
+    for (p, (a, f)) in via_basis.iter().zip(&forward).enumerate() {
+        let gap = (a - f).norm() / scale;
+        worst = worst.max(gap);
+        assert!(gap < 1e-8, "port {p}: basis {a}, forward {f} ({gap:e})");
     }
-    // Halving dx (at dz = 25 um): the fine basis, averaged onto the coarse pixels, spans the same fields.
-    let fine = basis(&g, 0.5, 25.0);
-    let d_dx = span_distance(&coarsen(&fine, &b25.grid, 2), &b25);
-    assert!(d_dx < 2e-2, "halving dx changes the span by {d_dx:e}");
+    println!("forward propagation vs the basis: {worst:e} of the largest amplitude");
+    let extrapolated = small_run(BpmSettings {
+        dz_um: 100.0,
+        ..BpmSettings::default()
+    });
+    assert!(extrapolated.forward_amplitudes(&field).is_err());
 }
 
-/// The paper's lantern on the paper's transverse grid converges in dz: from 12.5 um to 6.25 um
-/// its span moves by 6.1e-4 of a field's power (from 50 to 25 um, the paper's step, by 8.0e-3,
-/// and from 25 to 12.5 um by 5.9e-3: not yet in the asymptotic range). About 5 minutes on two
-/// cores (`cargo test --release -p lantern-model --test bpm_basis -- --ignored --nocapture`).
+/// The paper's lantern converges in what the ports see, on 300 screens of the paper's draw: the
+/// default basis (extrapolated from dz = 25 and 12.5 um) moves by less than 1e-3 (median; 5e-3 at
+/// worst; its Jacobian at flat 1e-3) when its steps are halved, and is within 1e-3 of the
+/// extrapolation at an eighth of its steps; one solve converges at second order (25, 12.5,
+/// 6.25 um), the extrapolation faster. The solves are shared through a cache in a temporary
+/// folder. About 20 minutes on two cores (`cargo test --release -p lantern-model --test bpm_basis
+/// paper_lantern_basis_converges_in_dz -- --ignored --nocapture`).
 #[test]
 #[ignore]
-fn paper_lantern_basis_converges() {
+fn paper_lantern_basis_converges_in_dz() {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/paper-19port.toml");
     let g = LanternGeometry::load(std::path::Path::new(path)).unwrap();
-    let run = |dz_um: f64| {
+    let cache = std::env::temp_dir().join(format!("lantern-dz-convergence-{}", std::process::id()));
+    std::fs::create_dir_all(&cache).unwrap();
+    let model_at = |dz_um: f64, richardson: bool| {
         let run = BasisRun {
             geometry: g.clone(),
             settings: BpmSettings {
                 dz_um,
+                richardson,
                 ..BpmSettings::default()
             },
             reference_index: None,
             window_um: 128.0,
         };
+        let fields = run.propagate_all(Some(&cache), &|| {}).unwrap();
         let (window, _) = run.window().unwrap();
-        let ports = run.propagate_all(None, &|| {}).unwrap();
-        let powers: Vec<f64> = ports.iter().map(|p| *p.power_along_z.last().unwrap()).collect();
-        let fields = ports.into_iter().flat_map(|p| p.field).collect();
-        (InputBasis::new(window, fields, vec!["p".into(); 19]).unwrap(), powers)
+        let labels = vec!["p".into(); fields.len()];
+        paper_model(InputBasis::new(window, fields.into_iter().flat_map(|p| p.field).collect(), labels).unwrap())
     };
-    let (coarse, p_coarse) = run(12.5);
-    let (fine, p_fine) = run(6.25);
-    let d = span_distance(&coarse, &fine);
-    println!("span distance dz 12.5 vs 6.25: {d:e}\npowers at 12.5 um: {p_coarse:?}\npowers at 6.25 um: {p_fine:?}");
-    assert!(d < 1e-3, "halving dz changes the span by {d:e}");
+    let dz = BpmSettings::default().dz_um;
+    let extrapolated: Vec<LanternModel> = [1.0, 0.5, 0.25, 0.125].iter().map(|f| model_at(f * dz, true)).collect();
+    let plain: Vec<LanternModel> = [1.0, 0.5, 0.25].iter().map(|f| model_at(f * dz, false)).collect();
+    let row = |name: &str, d: &ModelComparison| {
+        println!(
+            "{name}: {:.3e} median, {:.3e} worst, Jacobian {:.3e}",
+            d.intensity_median, d.intensity_max, d.jacobian_at_flat
+        );
+    };
+    let (p1, p2) = (compare(&plain[0], &plain[1]), compare(&plain[1], &plain[2]));
+    row(&format!("one solve, {dz} vs {} um", 0.5 * dz), &p1);
+    row(&format!("one solve, {} vs {} um", 0.5 * dz, 0.25 * dz), &p2);
+    let steps: Vec<ModelComparison> = (0..3)
+        .map(|k| compare(&extrapolated[k], &extrapolated[k + 1]))
+        .collect();
+    for (k, d) in steps.iter().enumerate() {
+        let f = 0.5f64.powi(k as i32);
+        row(&format!("extrapolated, {} vs {} um", f * dz, 0.5 * f * dz), d);
+    }
+    let reference = compare(&extrapolated[0], &extrapolated[3]);
+    row(
+        &format!("default vs the extrapolation at {} um", 0.125 * dz),
+        &reference,
+    );
+    // The paper's step, alone and extrapolated, against the default (results page).
+    let (paper, paper_extrapolated) = (model_at(2.0 * dz, false), model_at(2.0 * dz, true));
+    let (pp, pe) = (
+        compare(&paper, &extrapolated[0]),
+        compare(&paper_extrapolated, &extrapolated[0]),
+    );
+    row(&format!("one solve at {} um vs the default", 2.0 * dz), &pp);
+    row(&format!("extrapolated from {} um vs the default", 2.0 * dz), &pe);
+    std::fs::remove_dir_all(&cache).ok();
+    let ratio = p1.intensity_median / p2.intensity_median;
+    assert!((3.0..6.0).contains(&ratio), "one solve not second order: ratio {ratio}");
+    let d = &steps[0];
+    assert!(
+        d.intensity_median < 1e-3 && d.intensity_max < 5e-3 && d.jacobian_at_flat < 1e-3,
+        "{d:?}"
+    );
+    assert!(
+        steps[1].intensity_median < d.intensity_median / 2.0,
+        "no faster than first order: {steps:?}"
+    );
+    assert!(
+        reference.intensity_median < 1e-3 && reference.jacobian_at_flat < 1e-3,
+        "{reference:?}"
+    );
+}
+
+/// The paper's lantern model (f/6.5, Noll 2..10) of a basis.
+fn paper_model(basis: InputBasis) -> LanternModel {
+    let n = basis.len();
+    let mut identity = vec![C64::default(); n * n];
+    for p in 0..n {
+        identity[p * n + p] = C64::new(1.0, 0.0);
+    }
+    LanternOptics::new(Injection::default(), &(2..=10).collect::<Vec<_>>(), basis, identity)
+        .unwrap()
+        .collapse()
+        .unwrap()
+}
+
+/// The paper's lantern in the transverse grid and the absorbing layers: the default basis against
+/// the same with the pitch halved everywhere (1024 pixels), and with the PML doubled (16 cells),
+/// each within the 1e-3 (median) that the dz convergence meets. The grid is not there yet: this
+/// test fails on the pitch (docs/validation.md). About three hours on two cores (`cargo test --release -p lantern-model --test bpm_basis paper_lantern_basis_converges_in_dx -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn paper_lantern_basis_converges_in_dx_and_pml() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../examples/paper-19port.toml");
+    let g = LanternGeometry::load(std::path::Path::new(path)).unwrap();
+    let model_with = |settings: BpmSettings| {
+        let run = BasisRun {
+            geometry: g.clone(),
+            settings,
+            reference_index: None,
+            window_um: 128.0,
+        };
+        paper_model(basis(&run))
+    };
+    let default = model_with(BpmSettings::default());
+    let finer = model_with(BpmSettings {
+        dx_um: 0.5,
+        ..BpmSettings::default()
+    });
+    let thicker = model_with(BpmSettings {
+        pml_cells: 16,
+        ..BpmSettings::default()
+    });
+    let (dx, pml) = (compare(&default, &finer), compare(&default, &thicker));
+    println!("halving dx: {dx:?}\ndoubling the PML: {pml:?}");
+    assert!(pml.intensity_median < 1e-3, "{pml:?}");
+    assert!(dx.intensity_median < 1e-3, "{dx:?}");
 }
 
 /// A port that a mirror of the lantern maps onto another port's core gets that port's field
@@ -185,7 +368,7 @@ fn mirrored_ports_equal_their_own_propagation() {
             worst < 1e-12 * norm,
             "port {port}: mirrored field off by {worst:e} of {norm:e}"
         );
-        let power_gap = (own.power_along_z.last().unwrap() - all[port].power_along_z.last().unwrap()).abs();
+        let power_gap = (own.power_at_entrance[0] - all[port].power_at_entrance[0]).abs();
         assert!(power_gap < 1e-12, "port {port}: power {power_gap:e}");
     }
     // Turning one core off its mirror image breaks the symmetry.
@@ -198,4 +381,33 @@ fn mirrored_ports_equal_their_own_propagation() {
         ..run
     };
     assert_eq!(paper.mirror_sources().iter().filter(|s| s.is_none()).count(), 7);
+}
+
+/// The scaled frame in which the grid follows the taper (its lens phase and its Laplacian over
+/// `sigma^2`) against a uniform grid as fine as its entrance everywhere: the port intensities
+/// agree to the grid's error at the large end (a wrong sign or a missing lens phase would send the
+/// light elsewhere altogether), and closer when both pitches are halved.
+#[test]
+fn the_scaled_frame_matches_a_uniform_fine_grid() {
+    let at = |dx_um: f64, follows: bool| {
+        let run = small_run(BpmSettings {
+            dx_um,
+            grid_follows_taper: follows,
+            ..BpmSettings::default()
+        });
+        model(basis(&run))
+    };
+    // The small run's grid is 128 um wide and keeps 64 um: the grid tapers by 128 / (1.2 x 64).
+    let taper = 128.0 / (1.2 * 64.0);
+    let coarse = compare(&at(1.0, true), &at(1.0 / taper, false));
+    let fine = compare(&at(0.5, true), &at(0.5 / taper, false));
+    println!(
+        "scaled vs uniform grid: {:.3e} median, {:.3e} worst at 1 um; {:.3e}, {:.3e} at 0.5 um",
+        coarse.intensity_median, coarse.intensity_max, fine.intensity_median, fine.intensity_max
+    );
+    assert!(coarse.intensity_median < 0.05, "{coarse:?}");
+    assert!(
+        fine.intensity_median < coarse.intensity_median / 3.0,
+        "{coarse:?} {fine:?}"
+    );
 }

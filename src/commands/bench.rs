@@ -17,7 +17,7 @@ use lantern_calib::{
     LinearReconstructor, Method, ProbeSet, Regularisation, SolveOptions, TrainingSettings, characterize,
 };
 use lantern_model::Reconstructor;
-use lantern_model::bpm::{BpmSettings, Field, Propagator};
+use lantern_model::bpm::{BpmSettings, Field, Propagator, Reference, StepPoint};
 use lantern_model::gerchberg_saxton::GerchbergSaxton;
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 use lantern_model::lantern_geometry::LanternGeometry;
@@ -74,7 +74,19 @@ fn bpm_step_us(samples: usize) -> Result<(f64, f64), CliError> {
         grid.evaluate(|x, y| lantern_model::C64::new((-(x * x + y * y) / 400.0).exp(), 0.0));
     let mut field = Field::from_complex(grid.nx, &beam);
     let samples = samples.min(15);
-    let step = median_us(samples, || propagator.step(black_box(&mut field), &index_squared));
+    // Ten steps a sample through the fixed profile, per step.
+    let reference = Reference {
+        n0: geometry.cladding_index,
+        pitch_um: settings.dx_um,
+    };
+    let mut index_at = |_: StepPoint, out: &mut [f64]| {
+        out.copy_from_slice(&index_squared);
+        reference
+    };
+    let step = 0.1
+        * median_us(samples, || {
+            propagator.propagate(black_box(&mut field), &[settings.dz_um; 10], &mut index_at, &mut |_| {})
+        });
     let mut copy = field.clone();
     let copy_us = median_us(samples, || {
         copy.re.copy_from_slice(black_box(&field.re));

@@ -197,7 +197,7 @@ fn full_figures(
     let geometry = design.geometry()?;
     let steps = fidelity
         .basis_run(&geometry)?
-        .map_or(0, |run| run.steps().0 * run.geometry.ports());
+        .map_or(0, |run| run.steps_per_port() * run.geometry.ports());
     let name = format!("full model, {}", model_path.display());
     let bar = progress_bar(&name, steps as u64);
     let model = fidelity.model(
@@ -520,7 +520,7 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), CliError> {
     let nolls: Vec<usize> = (2..2 + args.modes).collect();
     let steps = fidelity
         .basis_run(&geometry)?
-        .map_or(0, |r| r.steps().0 * r.geometry.ports());
+        .map_or(0, |r| r.steps_per_port() * r.geometry.ports());
     let bar = progress_bar("bpm", steps as u64);
     let cache = cache_dir(&args.cache_dir, args.no_cache);
     let model = fidelity.model(&geometry, injection, &nolls, cache.as_deref(), &|| bar.inc(1))?;

@@ -40,7 +40,7 @@ pub enum GsAccelerationArg {
 pub enum GsStartArg {
     /// The paper's: a flat wavefront.
     Flat,
-    /// The linear reconstructor's estimate: the same accuracy in fewer iterations (BENCHMARKS.md).
+    /// The linear reconstructor's estimate: the same accuracy in fewer iterations (docs/performance.md).
     Linear,
 }
 

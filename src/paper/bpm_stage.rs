@@ -8,7 +8,7 @@ use serde_json::json;
 
 use super::{Context, Section};
 use crate::cli_error::CliError;
-use crate::commands::bpm::report;
+use crate::commands::bpm::{branch_in_doubt, report, solves_description};
 use crate::commands::model::{build_from_basis_file, flat_jacobian_singular_values, save_with_card};
 
 /// The paper's lantern, as shipped in `examples/`.
@@ -23,21 +23,21 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         window_um: 128.0,
     }
     .validated()?;
-    let (steps, dz) = run.steps();
-    let bar = crate::progress::progress_bar("bpm", (steps * run.geometry.ports()) as u64);
+    let bar = crate::progress::progress_bar("bpm", (run.steps_per_port() * run.geometry.ports()) as u64);
     let start = std::time::Instant::now();
     let ports = run.propagate_all(ctx.cache_dir.as_deref(), &|| bar.inc(1))?;
     let seconds = start.elapsed().as_secs_f64();
     bar.finish_and_clear();
     let (window, _) = run.window()?;
     let basis_path = ctx.file("bpm_basis.npz");
-    save_basis(&basis_path, &window, &ports, dz)?;
+    save_basis(&basis_path, &window, &ports, &run.power_z_um())?;
     let summary = report(&run, &ports, seconds, &basis_path)?;
     let built = build_from_basis_file(Injection::default(), 9, &basis_path)?;
     save_with_card(&built.model, &built.card, &ctx.file("bpm_lantern_model.npz"))?;
+    // Each port's largest power at the entrance over the solves.
     let powers: Vec<f64> = ports
         .iter()
-        .map(|p| *p.power_along_z.last().unwrap_or(&f64::NAN))
+        .map(|p| p.power_at_entrance.iter().copied().fold(f64::NAN, f64::max))
         .collect();
     let (pmin, pmax) = powers
         .iter()
@@ -49,17 +49,31 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         .unwrap_or_default();
     let s = flat_jacobian_singular_values(&built.model);
     let throughput = built.model.flat_throughput();
+    let solves = solves_description(&run);
+    let phase_change = ports
+        .iter()
+        .filter_map(|p| p.largest_phase_change_rad)
+        .fold(f64::NAN, f64::max);
+    let branch = match branch_in_doubt(&ports) {
+        Some((port, change)) => format!(
+            "\n\n**Warning:** port {port}'s entrance modes changed phase by {change:.2} rad between the two solves: \
+             the extrapolation may have taken the wrong branch (check with half the dz)."
+        ),
+        None => String::new(),
+    };
     let markdown = format!(
         "Each port's LP01 launched at the single-mode end with unit power and propagated to the entrance \
-         (FD-BPM, Crank-Nicolson with the Peaceman-Rachford ADI split, PML): {} ports, {steps} steps of {dz} um \
-         on a {} um grid at {} um, {} PML cells; {seconds:.1} s wall time{}.\n\n\
+         (FD-BPM, staggered Crank-Nicolson factors, exactly unitary; PML): {} ports, {solves}, \
+         on a {} um grid at {} um at the single-mode end, finer towards the entrance as the taper narrows, \
+         {} PML cells; {seconds:.1} s wall time{}.\n\n\
          | quantity | value |\n|---|---|\n\
-         | power at the entrance (min / mean / max over ports) | {pmin:.4} / {pmean:.4} / {pmax:.4} |\n\
+         | power at the entrance (min / mean / max over ports; each port's largest over the solves) | {pmin:.4} / {pmean:.4} / {pmax:.4} |\n\
          | Gram eigenvalues of the 19 entrance fields | {:.4} .. {:.4} |\n\
          | flat-wavefront throughput of the BPM lantern (f/6.5) | {throughput:.4} |\n\
-         | Jacobian singular values at flat (per rad) | {:.3e} .. {:.3e} (condition number {:.2}) |\n\n\
-         The scheme conserves `|(1 + Y) psi|` exactly but the power only to O(dz^2): powers above 1 are that error \
-         (it shrinks four-fold per halving of dz; see BENCHMARKS.md).\n\n\
+         | Jacobian singular values at flat (per rad) | {:.3e} .. {:.3e} (condition number {:.2}) |\n\
+         | largest phase change of an extrapolated entrance-mode coefficient between the solves | {phase_change:.3} rad |{branch}\n\n\
+         The scheme conserves the power exactly; what a port lacks at the entrance went into the absorbing \
+         layers (docs/validation.md).\n\n\
          ![entrance fields](bpm_basis_intensities.png)\n\n![power along z](bpm_basis_power_along_z.png)\n\n\
          Files: `bpm_basis.npz` (fields, x_um, y_um, power_along_z, z_um), `bpm_basis.json`, `bpm_lantern_model.npz`.\n",
         ports.len(),
@@ -82,7 +96,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         markdown,
         summary: json!({
             "power_at_entrance": powers, "gram_eigenvalues": gram, "flat_throughput": throughput,
-            "jacobian_singular_values": s, "wall_seconds": seconds, "steps": steps, "dz_um": dz, "dx_um": ctx.bpm.dx_um,
+            "jacobian_singular_values": s, "wall_seconds": seconds, "solve_steps": run.solve_steps(), "largest_phase_change_rad": phase_change, "dz_um": ctx.bpm.dz_um,
+            "richardson": ctx.bpm.richardson, "dx_um": ctx.bpm.dx_um,
         }),
     })
 }

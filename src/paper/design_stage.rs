@@ -20,12 +20,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     if let Some(n) = ctx.design_refine_iterations {
         config.refine.iterations = n;
     }
-    config.fidelity.full = Fidelity::Bpm {
-        dx_um: ctx.bpm.dx_um,
-        dz_um: ctx.bpm.dz_um,
-        width_um: ctx.bpm.width_um,
-        pml_cells: ctx.bpm.pml_cells,
-    };
+    config.fidelity.full = Fidelity::from_settings(&ctx.bpm);
     let dir = ctx.file("design");
     let report = optimize(
         &config,
