@@ -187,11 +187,52 @@ impl LanternModel {
     ) -> Result<Self> {
         let pixels = (pupil_pixels * pupil_pixels).max(1);
         let n = to_ports.len() / pixels;
-        let mut identity = vec![C64::default(); n * n];
-        for i in 0..n {
-            identity[i * n + i] = C64::new(1.0, 0.0);
+        Self::new(
+            pupil_pixels,
+            pupil_amplitude,
+            modes,
+            to_ports,
+            propagation::identity(n),
+            wavelength_m,
+        )
+    }
+
+    /// The same optics followed by a linear map `matrix` `[R x N]` of the port amplitudes (a
+    /// fitted `N' x K` propagation matrix behind a `K`-element basis): `to_ports = matrix T`.
+    pub fn followed_by(&self, matrix: &[C64], rows: usize) -> Result<Self> {
+        let (n, pixels) = (self.n_ports, self.pupil_pixels * self.pupil_pixels);
+        if rows == 0 || matrix.len() != rows * n {
+            return Err(shape_error("propagation", vec![matrix.len()], format!("[{rows}, {n}]")));
         }
-        Self::new(pupil_pixels, pupil_amplitude, modes, to_ports, identity, wavelength_m)
+        let mut t = vec![C64::default(); rows * pixels];
+        crate::dense::matmul_c64(
+            &mut t,
+            matrix,
+            crate::dense::Conj::No,
+            &self.to_ports(),
+            (rows, n, pixels),
+            C64::new(1.0, 0.0),
+        );
+        Self::from_ports(
+            self.pupil_pixels,
+            self.pupil_amplitude.clone(),
+            self.modes.clone(),
+            t,
+            self.wavelength_m,
+        )
+    }
+
+    /// The same pupil-to-ports operator sensing other modes `[M' x P x P]` (say, higher-order
+    /// content beyond the modes a model was built with).
+    pub fn with_modes(&self, modes: Vec<f64>) -> Result<Self> {
+        Self::new(
+            self.pupil_pixels,
+            self.pupil_amplitude.clone(),
+            modes,
+            self.to_basis.clone(),
+            self.propagation.clone(),
+            self.wavelength_m,
+        )
     }
 
     /// The same optics with another propagation matrix (as fitted by characterization).
@@ -204,6 +245,30 @@ impl LanternModel {
             propagation,
             self.wavelength_m,
         )
+    }
+
+    /// The same pupil-to-ports operator sensing the Zernikes Noll 2..=`last_noll` (hcipy's, unit
+    /// RMS over the pupil), for a model whose `M` modes are Noll 2..=M+1 as `lantern model build`
+    /// makes them: screens with content beyond the modes it was built with.
+    pub fn with_zernikes_through(&self, last_noll: usize) -> Result<Self> {
+        let nolls: Vec<usize> = (2..=last_noll.max(1)).collect();
+        if nolls.len() < self.n_modes {
+            return Err(ModelError::Parameter {
+                name: "last Noll index",
+                value: last_noll as f64,
+                expected: format!("at least {} (the model's {} modes)", self.n_modes + 1, self.n_modes),
+            });
+        }
+        let grid = crate::grid::Grid::cell_centred(self.pupil_pixels, 1.0);
+        let zernikes = crate::zernike::ZernikeBasis::new(&grid, 1.0, &nolls)?.values;
+        let same = self.modes.iter().zip(&zernikes).all(|(a, b)| (a - b).abs() <= 1e-9);
+        if !same {
+            return Err(ModelError::Physics(format!(
+                "the model's modes are not the Zernikes Noll 2..{} on its pupil, so higher Noll modes cannot follow them",
+                self.n_modes + 1
+            )));
+        }
+        self.with_modes(zernikes)
     }
 
     /// Number of ports `N`.

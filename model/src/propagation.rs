@@ -12,6 +12,15 @@ pub fn port_amplitudes(a: &[C64], f: &[C64]) -> Vec<C64> {
         .collect()
 }
 
+/// The `n x n` identity, row-major: the propagation matrix of a basis that is its own ports.
+pub fn identity(n: usize) -> Vec<C64> {
+    let mut a = vec![C64::default(); n * n];
+    for i in 0..n {
+        a[i * n + i] = C64::new(1.0, 0.0);
+    }
+    a
+}
+
 /// Port intensities `|A f|^2`.
 pub fn intensities(a: &[C64], f: &[C64]) -> Vec<f64> {
     port_amplitudes(a, f).iter().map(|v| v.norm_sqr()).collect()
