@@ -8,13 +8,15 @@ pub enum CalibError {
     /// Shapes, dtypes, finiteness, parameters and files, as the model crate reports them.
     #[error(transparent)]
     Model(#[from] ModelError),
-    /// Fewer probes than the unknowns of one port.
-    #[error("{origin}: {probes} probes for {ports} ports, the solver needs at least {needed} (N^2)")]
+    /// Fewer probes than a solver's unknowns for one port.
+    #[error("{origin}: {probes} probes for {elements} fitting-basis elements, {why} needs at least {needed}")]
     TooFewProbes {
         origin: String,
         probes: usize,
-        ports: usize,
+        elements: usize,
         needed: usize,
+        /// What needs them.
+        why: String,
     },
     /// The probes do not determine the unknowns (their design matrix is rank deficient).
     #[error(

@@ -111,14 +111,6 @@ impl FittingBasis {
         self.n_modes
     }
 
-    /// Fitting-basis coordinates `G^{-1} B u` of the focal field of `command` through `model`.
-    pub fn coordinates(&self, model: &LanternModel, command: &[f64]) -> Vec<C64> {
-        let b = model.basis_coordinates(command);
-        (0..self.n)
-            .map(|i| (0..self.n).map(|k| self.inverse[(i, k)] * b[k]).sum())
-            .collect()
-    }
-
     /// The propagation matrix of a known lantern in this basis, `A G` `[N x N]`: column `k` is
     /// the lantern's port amplitudes of basis probe `k` (what characterization recovers).
     pub fn propagation_of(&self, lantern: &LanternModel) -> Vec<C64> {
@@ -131,22 +123,30 @@ impl FittingBasis {
         (0..self.n * self.n).map(|i| columns[i % self.n][i / self.n]).collect()
     }
 
-    /// The pupil-to-fitting-basis operator `G^{-1} B` `[N x P*P]`: a fitted `A` times it is the
-    /// fitted lantern's `to_ports`.
-    pub fn projector(&self, model: &LanternModel) -> Result<Vec<C64>> {
+    /// The coordinates model: `model`'s optics with the pupil-to-fitting-basis operator
+    /// `G^{-1} B` `[N x P*P]` as its ports, so that its port amplitudes are a pupil field's
+    /// coordinates and a fitted `A` after it is the fitted lantern (`to_ports = A G^-1 B`).
+    pub fn coordinates(&self, model: &LanternModel) -> Result<LanternModel> {
         let pixels = model.pupil_pixels() * model.pupil_pixels();
-        if model.n_ports() != self.n {
+        if model.n_ports() != self.n || model.n_modes() != self.n_modes {
             return Err(ModelError::Shape {
                 origin: "fitting basis".into(),
                 array: "to_ports".into(),
                 found: vec![model.n_ports(), pixels],
-                expected: format!("[{}, P*P]", self.n),
+                expected: format!("[{}, P*P] and {} modes", self.n, self.n_modes),
             }
             .into());
         }
         let b = model.to_basis();
-        Ok((0..self.n)
+        let projector = (0..self.n)
             .flat_map(|i| (0..pixels).map(move |p| (0..self.n).map(|k| self.inverse[(i, k)] * b[k * pixels + p]).sum()))
-            .collect())
+            .collect();
+        Ok(LanternModel::from_ports(
+            model.pupil_pixels(),
+            model.pupil_amplitude().to_vec(),
+            model.modes().to_vec(),
+            projector,
+            model.wavelength_m(),
+        )?)
     }
 }

@@ -7,7 +7,7 @@
 use lantern_model::{ModelError, Result};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
-use rand_distr::{Distribution, Uniform};
+use rand_distr::{Distribution, StandardNormal, Uniform};
 
 /// A seed for the named `stream` of draws made from the user's `seed` (FNV-1a of both), so that,
 /// say, a network's training frames never repeat the frames a study draws from the same seed.
@@ -60,6 +60,34 @@ pub fn paper_draw_between(
     Ok(out)
 }
 
+/// The draw `coefficients` `[S x M]` with higher-order content, as a closed loop leaves it: each
+/// screen gets `higher` further coefficients (the modes after the `M`), an isotropic random
+/// direction of RMS `higher_rms_rad`, from `seed`. Returns `[S x (M + higher)]`.
+pub fn with_higher_order(
+    coefficients: &[f64],
+    modes: usize,
+    higher: usize,
+    higher_rms_rad: f64,
+    seed: u64,
+) -> Result<Vec<f64>> {
+    if !(higher_rms_rad.is_finite() && higher_rms_rad >= 0.0) || modes == 0 || coefficients.len() % modes != 0 {
+        return Err(ModelError::Parameter {
+            name: "higher-order RMS (rad)",
+            value: higher_rms_rad,
+            expected: format!("a finite RMS >= 0 after [S, {modes}] coefficients"),
+        });
+    }
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut out = Vec::with_capacity(coefficients.len() / modes * (modes + higher));
+    for c in coefficients.chunks_exact(modes) {
+        out.extend_from_slice(c);
+        let direction: Vec<f64> = (0..higher).map(|_| StandardNormal.sample(&mut rng)).collect();
+        let norm = direction.iter().map(|v| v * v).sum::<f64>().sqrt().max(1e-300);
+        out.extend(direction.iter().map(|v| v * higher_rms_rad / norm));
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -82,6 +110,29 @@ mod tests {
         assert!((mean - 0.5).abs() < 0.01, "mean RMS {mean}");
         assert!((second - 1.0 / 3.0).abs() < 0.01, "second moment {second}");
         assert!(rms.iter().all(|&r| r <= 1.0 + 1e-12));
+    }
+
+    /// The higher-order part has exactly the RMS asked for, the first modes are kept, and its
+    /// direction is isotropic (each coefficient's mean square is RMS^2 / higher).
+    #[test]
+    fn higher_order_content_has_its_rms() {
+        let (s, m, h) = (4000, 3, 5);
+        let base = paper_draw(s, m, 1.0, 1).unwrap();
+        let out = with_higher_order(&base, m, h, 0.2, 2).unwrap();
+        assert_eq!(out.len(), s * (m + h));
+        let mut second = vec![0.0; h];
+        for (row, b) in out.chunks(m + h).zip(base.chunks(m)) {
+            assert_eq!(&row[..m], b);
+            let rms = row[m..].iter().map(|v| v * v).sum::<f64>().sqrt();
+            assert!((rms - 0.2).abs() < 1e-12, "{rms}");
+            for (acc, v) in second.iter_mut().zip(&row[m..]) {
+                *acc += v * v / s as f64;
+            }
+        }
+        for v in second {
+            assert!((v - 0.04 / h as f64).abs() < 0.1 * 0.04 / h as f64, "{v}");
+        }
+        assert!(with_higher_order(&base, m, h, f64::NAN, 2).is_err());
     }
 
     #[test]

@@ -31,28 +31,43 @@ pub fn simulate_intensities(lantern: &LanternModel, commands: &[f64], noise: Ben
         }
         .into());
     }
-    if !(noise.read_noise.is_finite() && noise.read_noise >= 0.0) {
+    let mut rng = StdRng::seed_from_u64(noise.seed);
+    let mut y = lantern.intensities_batch(commands);
+    add_bench_noise(&mut y, noise.read_noise, noise.photons, &mut rng)?;
+    Ok(y)
+}
+
+/// Replaces noise-free intensities `y` by the bench's: Poisson counts of `photons` per unit
+/// intensity over `photons`, if given, then Gaussian read noise of `read_noise` times their mean.
+pub(crate) fn add_bench_noise(y: &mut [f64], read_noise: f64, photons: Option<f64>, rng: &mut StdRng) -> Result<()> {
+    require_noise(read_noise, photons)?;
+    if let Some(photons) = photons {
+        for v in y.iter_mut() {
+            let mean = (v.max(0.0) * photons).max(f64::MIN_POSITIVE);
+            let counts: f64 = Poisson::new(mean).map(|d| d.sample(rng)).unwrap_or(0.0);
+            *v = counts / photons;
+        }
+    }
+    let sigma = read_noise * y.iter().sum::<f64>() / y.len() as f64;
+    for v in y.iter_mut() {
+        let e: f64 = StandardNormal.sample(rng);
+        *v += sigma * e;
+    }
+    Ok(())
+}
+
+/// Checks noise parameters: read noise a finite fraction >= 0, photons finite and > 0.
+pub(crate) fn require_noise(read_noise: f64, photons: Option<f64>) -> Result<()> {
+    if !(read_noise.is_finite() && read_noise >= 0.0) {
         return Err(ModelError::Parameter {
             name: "read noise",
-            value: noise.read_noise,
+            value: read_noise,
             expected: "a finite fraction >= 0 of the mean intensity".into(),
         }
         .into());
     }
-    let mut rng = StdRng::seed_from_u64(noise.seed);
-    let mut y = lantern.intensities_batch(commands);
-    if let Some(photons) = noise.photons {
+    if let Some(photons) = photons {
         lantern_model::error::require_positive("photons", photons)?;
-        for v in &mut y {
-            let mean = (v.max(0.0) * photons).max(f64::MIN_POSITIVE);
-            let counts: f64 = Poisson::new(mean).map(|d| d.sample(&mut rng)).unwrap_or(0.0);
-            *v = counts / photons;
-        }
     }
-    let sigma = noise.read_noise * y.iter().sum::<f64>() / y.len() as f64;
-    for v in &mut y {
-        let e: f64 = StandardNormal.sample(&mut rng);
-        *v += sigma * e;
-    }
-    Ok(y)
+    Ok(())
 }

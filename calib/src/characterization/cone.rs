@@ -17,7 +17,7 @@ const TIKHONOV_RELATIVE: f64 = 1e-4;
 
 /// Rows of `A` by the cone-constrained least squares, one clarabel solve a port.
 pub(crate) fn solve_rows(system: &CrossTermSystem) -> Result<Vec<Vec<C64>>> {
-    (0..system.n())
+    (0..system.ports())
         .into_par_iter()
         .map(|p| {
             let cos_sin = solve_port(system, p)?;

@@ -3,12 +3,18 @@
 //! included), constrained to be positive semidefinite, and `a` is read from its leading
 //! eigenpair, `a = sqrt(lambda) conj(v)`.
 //!
-//! `X` is held as `N^2` reals `x = (X_kk, sqrt2 Re X_lm, sqrt2 Im X_lm)` (pairs `l < m`), an
+//! `X` is held as `L^2` reals `x = (X_kk, sqrt2 Re X_lm, sqrt2 Im X_lm)` (pairs `l < m`), an
 //! isometry to the Frobenius norm, so that the projection on the PSD cone (clamping negative
 //! eigenvalues) is the Euclidean projection of `x`. The design matrix depends on the fields only,
 //! so its Gram matrix and Cholesky factor are shared by all ports. The PSD-constrained least
 //! squares is solved by accelerated projected gradient (FISTA), started from the projection of the
 //! unconstrained solution (by QR, exact on noise-free data).
+//!
+//! The lifted unknowns grow as `K^2`, and its design's eigenvalues as the fourth power of the
+//! fields: with fewer probes than `K^2` or directions the probes barely excite (a large fitting
+//! basis), the fit is made on the `L` leading principal directions of the probe fields (`F = U S V^H`, reduced fields `h_j = f_j^T V_L`, `y_j = |h_j b|^2` with `b = V_L^H a`)
+//! and the row lifted back as `a = V_L b`; the weakest directions start at zero, for the
+//! refinement to fit.
 
 use faer::linalg::solvers::SolveLstsq;
 use faer::{Col, Mat, Side};
@@ -27,7 +33,11 @@ pub(crate) fn pairs(n: usize) -> Vec<(usize, usize)> {
 
 /// The port-independent lifted least-squares system: Gram matrix, its factor, and `Phi^T y_p`.
 pub(crate) struct LiftedSystem {
+    /// `L`, the lifted elements.
     n: usize,
+    ports: usize,
+    /// `V_L` `[K x L]`, the principal directions fitted, when `L < K`.
+    directions: Option<Mat<C64>>,
     gram: Mat<f64>,
     largest_eigenvalue: f64,
     /// `Phi^T Y` `[N^2 x N]`, one column a port.
@@ -37,13 +47,31 @@ pub(crate) struct LiftedSystem {
 }
 
 impl LiftedSystem {
-    /// Builds the design `Phi` `[Q x N^2]`, checks its rank, and solves the unconstrained least
-    /// squares of every port by one QR factorisation of `Phi`.
+    /// Builds the design `Phi` `[Q x L^2]` on the leading `L` principal directions of the fields
+    /// (all `K` when `Q >= K^2`), checks its rank, and solves the unconstrained least squares of
+    /// every port by one QR factorisation of `Phi`.
     pub(crate) fn new(origin: &str, probes: &ProbeSet) -> Result<Self> {
-        let n = probes.n();
+        let (q, k, ports) = (probes.len(), probes.elements(), probes.ports());
+        let f = Mat::<C64>::from_fn(q, k, |j, c| probes.field(j)[c]);
+        let svd = f
+            .thin_svd()
+            .map_err(|e| CalibError::Solver(format!("SVD of the probe fields: {e:?}")))?;
+        let singular: Vec<f64> = (0..k).map(|i| svd.S()[i].re).collect();
+        let n = lifted_elements(q, &singular);
+        let directions = (n < k).then(|| svd.V().subcols(0, n).to_owned());
+        let reduced: Vec<C64> = match &directions {
+            None => probes.fields().to_vec(),
+            Some(v) => (0..q)
+                .flat_map(|j| {
+                    let f = probes.field(j);
+                    (0..n).map(move |c| (0..k).map(|i| f[i] * v[(i, c)]).sum())
+                })
+                .collect(),
+        };
+        let field = |j: usize| &reduced[j * n..(j + 1) * n];
         let pairs = pairs(n);
-        let phi = Mat::<f64>::from_fn(probes.len(), n * n, |j, c| {
-            let f = probes.field(j);
+        let phi = Mat::<f64>::from_fn(q, n * n, |j, c| {
+            let f = field(j);
             if c < n {
                 f[c].norm_sqr()
             } else {
@@ -52,12 +80,14 @@ impl LiftedSystem {
                 if (c - n) % 2 == 0 { SQRT2 * z.re } else { -SQRT2 * z.im }
             }
         });
-        let y = Mat::<f64>::from_fn(probes.len(), n, |j, p| probes.intensities()[j * n + p]);
+        let y = Mat::<f64>::from_fn(q, ports, |j, p| probes.intensities()[j * ports + p]);
         let gram = phi.transpose() * &phi;
         let rhs = phi.transpose() * &y;
         let largest = require_full_rank(origin, &gram, "the lifted probe design (fields outer products)")?;
         Ok(Self {
             n,
+            ports,
+            directions,
             gram,
             largest_eigenvalue: largest,
             rhs,
@@ -93,14 +123,45 @@ impl LiftedSystem {
 
     /// Rows `a_p` from the leading eigenpair of each port's PSD-constrained fit, converged, or
     /// (`as_start`) stopped early where a refinement follows, which needs only its basin.
+    /// Rows in the full basis: `a = V_L b` where a subspace was fitted.
     pub(crate) fn solve_rows(&self, as_start: bool) -> Vec<Vec<C64>> {
         let iterations = if as_start { START_ITERATIONS } else { MAX_ITERATIONS };
-        (0..self.n)
+        (0..self.ports)
             .into_par_iter()
-            .map(|p| leading_row(&self.constrained(p, iterations)))
+            .map(|p| {
+                let b = leading_row(&self.constrained(p, iterations));
+                match &self.directions {
+                    None => b,
+                    Some(v) => (0..v.nrows())
+                        .map(|i| (0..self.n).map(|c| v[(i, c)] * b[c]).sum())
+                        .collect(),
+                }
+            })
             .collect()
     }
 }
+
+/// Elements `L` of the lifted fit from the fields' singular values (descending): all `K` when
+/// the `K^2` lifted unknowns are determined by the `Q` probes and every direction holds at least
+/// [`LIFTED_DIRECTION_FLOOR`] of the leading one, else the leading directions that do, at most
+/// `floor(sqrt(Q / 2))` (twice as many probes as lifted unknowns).
+pub(crate) fn lifted_elements(probes: usize, singular_values: &[f64]) -> usize {
+    let k = singular_values.len();
+    let strong = singular_values
+        .iter()
+        .take_while(|&&s| s >= LIFTED_DIRECTION_FLOOR * singular_values[0])
+        .count();
+    if strong == k && k * k <= probes {
+        k
+    } else {
+        strong.min((probes / 2).isqrt()).max(1)
+    }
+}
+
+/// The weakest principal direction of the fields the lifted start fits, relative to the
+/// strongest: its lifted design's eigenvalues scale as the fourth power, so the start's condition
+/// number stays below 1e8.
+const LIFTED_DIRECTION_FLOOR: f64 = 1e-2;
 
 /// Checks that a Gram matrix is full rank (eigenvalue ratio above `1e-15`); returns its largest
 /// eigenvalue.

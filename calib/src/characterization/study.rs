@@ -48,11 +48,15 @@ pub fn run_study(n: usize, trials: usize, seed: u64, mut progress: impl FnMut())
             .collect();
         for method in Method::ALL {
             for refine in [false, true] {
-                let options = SolveOptions { method, refine };
+                let options = SolveOptions {
+                    method,
+                    refine,
+                    ..SolveOptions::default()
+                };
                 let mut errors = Vec::new();
                 let mut seconds = Vec::new();
                 for p in &problems {
-                    let probes = ProbeSet::new("study", n, p.fields.clone(), p.intensities.clone())?;
+                    let probes = ProbeSet::new("study", n, n, p.fields.clone(), p.intensities.clone())?;
                     let start = Instant::now();
                     let fit = characterize("study", &probes, options)?;
                     seconds.push(start.elapsed().as_secs_f64());
