@@ -85,6 +85,8 @@ fn solve_recovers_a_known_matrix_with_every_method() {
         assert!(error <= 1e-9, "{method}: {error:e}");
         let sigma: Vec<f64> = read(&dir.join("A_sigma.npy"));
         assert_eq!(sigma.len(), n * n);
+        let (shape, _) = common::read_npy::<f64>(&dir.join("A_covariance.npy"));
+        assert_eq!(shape, vec![n as u64, 2 * n as u64, 2 * n as u64]);
     }
 }
 
@@ -108,9 +110,9 @@ fn malformed_probe_files_are_refused() {
             vec!["bad.npy", "fields", "dtype"],
         ),
         (
-            "intensities of the wrong shape",
-            Box::new(|| write_f64(&dir.join("bad.npy"), &[q as u64, n as u64 - 1], &y[..q * (n - 1)])),
-            vec!["bad.npy", "intensities", "[16, 4]"],
+            "intensities of another number of probes",
+            Box::new(|| write_f64(&dir.join("bad.npy"), &[q as u64 - 1, n as u64], &y[..(q - 1) * n])),
+            vec!["bad.npy", "intensities", "[16, N]"],
         ),
         (
             "a NaN intensity",
@@ -133,12 +135,17 @@ fn malformed_probe_files_are_refused() {
         assert_refused(&solve(&dir, fields, intensities, "lifted"), &needles);
         assert!(!out_file.exists(), "{what}: nothing written");
     }
-    // Fewer probes than unknowns.
+    // Fewer probes than the 2K reals of a row, and than the paper's K^2.
+    let (_, f, y) = problem(n, 2 * n - 1);
+    write_npy(&dir.join("f7.npy"), &[2 * n as u64 - 1, n as u64], &f);
+    write_f64(&dir.join("y7.npy"), &[2 * n as u64 - 1, n as u64], &y);
+    let out = solve(&dir, &dir.join("f7.npy"), &dir.join("y7.npy"), "lifted");
+    assert_refused(&out, &["y7.npy", "7 probes", "8"]);
     let (_, f, y) = problem(n, q - 1);
     write_npy(&dir.join("f15.npy"), &[q as u64 - 1, n as u64], &f);
     write_f64(&dir.join("y15.npy"), &[q as u64 - 1, n as u64], &y);
-    let out = solve(&dir, &dir.join("f15.npy"), &dir.join("y15.npy"), "lifted");
-    assert_refused(&out, &["y15.npy", "15 probes", "16"]);
+    let out = solve(&dir, &dir.join("f15.npy"), &dir.join("y15.npy"), "paper");
+    assert_refused(&out, &["y15.npy", "15 probes", "16", "cross-term"]);
     // Probes that are all the same field: rank deficient.
     write_npy(&fp, &[q as u64, n as u64], &vec![C64::new(1.0, 0.5); q * n]);
     assert_refused(&solve(&dir, &fp, &yp, "lifted"), &["rank deficient"]);
@@ -163,53 +170,49 @@ fn malformed_probe_files_are_refused() {
     assert!(!out_file.exists());
 }
 
-#[test]
-fn plan_simulate_fit_returns_the_ideal_lantern() {
-    let dir = scratch("calib-chain");
-    let model = dir.join("m.npz");
-    let built = lantern(&[
-        "model",
-        "build",
-        "--pupil-pixels",
-        "24",
-        "--modes",
-        "18",
-        "--out",
-        s(&model),
-    ]);
-    assert!(built.status.success(), "{}", String::from_utf8_lossy(&built.stderr));
-    let plan = dir.join("plan");
-    let planned = lantern(&[
+fn succeeds(out: std::process::Output) -> String {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// `plan` (with `extra` arguments) -> `simulate` -> `fit --model-out` on `model`; the fitted
+/// model's and the truth's intensities on new aberrations, and the plan's summary.
+fn chain(
+    dir: &Path,
+    model: &Path,
+    name: &str,
+    queries: &str,
+    extra: &[&str],
+) -> (Vec<f64>, Vec<f64>, serde_json::Value) {
+    let plan = dir.join(format!("plan-{name}"));
+    let mut args = vec![
         "calib",
         "plan",
         "--model",
-        s(&model),
+        s(model),
         "--queries",
-        "380",
+        queries,
         "--seed",
         "3",
         "--out",
         s(&plan),
-    ]);
-    assert!(planned.status.success(), "{}", String::from_utf8_lossy(&planned.stderr));
-    let y = dir.join("y.npy");
-    let simulated = lantern(&[
+    ];
+    args.extend(extra);
+    succeeds(lantern(&args));
+    let y = dir.join(format!("y-{name}.npy"));
+    succeeds(lantern(&[
         "calib",
         "simulate",
         "--plan",
         s(&plan),
         "--lantern",
-        s(&model),
+        s(model),
         "--out",
         s(&y),
-    ]);
-    assert!(
-        simulated.status.success(),
-        "{}",
-        String::from_utf8_lossy(&simulated.stderr)
-    );
-    let fitted = dir.join("fitted.npz");
-    let fit = lantern(&[
+    ]));
+    let fitted = dir.join(format!("fitted-{name}.npz"));
+    let a = dir.join(format!("A-{name}.npy"));
+    succeeds(lantern(&[
         "calib",
         "fit",
         "--plan",
@@ -217,19 +220,20 @@ fn plan_simulate_fit_returns_the_ideal_lantern() {
         "--intensities",
         s(&y),
         "--out",
-        s(&dir.join("A.npy")),
+        s(&a),
         "--model-out",
         s(&fitted),
-    ]);
-    assert!(fit.status.success(), "{}", String::from_utf8_lossy(&fit.stderr));
-    // The fitted model and the truth give the same intensities on new aberrations.
+    ]));
     let c: Vec<f64> = (0..4 * 18).map(|i| 0.4 * ((i as f64) * 0.91).sin()).collect();
     let cp = dir.join("c.npy");
     write_f64(&cp, &[4, 18], &c);
     let mut intensities = Vec::new();
-    for (m, name) in [(&model, "y_truth.npy"), (&fitted, "y_fit.npy")] {
-        let out = dir.join(name);
-        let eval = lantern(&[
+    for (m, file) in [
+        (model, format!("y-truth-{name}.npy")),
+        (&fitted, format!("y-fit-{name}.npy")),
+    ] {
+        let out = dir.join(file);
+        succeeds(lantern(&[
             "model",
             "eval",
             "--model",
@@ -238,44 +242,156 @@ fn plan_simulate_fit_returns_the_ideal_lantern() {
             s(&cp),
             "--out",
             s(&out),
-        ]);
-        assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
+        ]));
         intensities.push(read::<f64>(&out));
     }
-    let scale: f64 = intensities[0].iter().sum::<f64>();
-    for (t, f) in intensities[0].iter().zip(&intensities[1]) {
-        assert!((t - f).abs() <= 1e-9 * scale, "{t} vs {f}");
+    let summary = serde_json::from_str(&std::fs::read_to_string(plan.join("plan.json")).unwrap()).unwrap();
+    let fitted_y = intensities.pop().unwrap();
+    (intensities.pop().unwrap(), fitted_y, summary)
+}
+
+#[test]
+fn plan_simulate_fit_returns_the_ideal_lantern() {
+    let dir = scratch("calib-chain");
+    let model = dir.join("m.npz");
+    succeeds(lantern(&[
+        "model",
+        "build",
+        "--pupil-pixels",
+        "24",
+        "--modes",
+        "18",
+        "--out",
+        s(&model),
+    ]));
+    // The paper's square basis, and the default entrance basis (19 x 50): both give the ideal
+    // lantern's intensities on new aberrations, noise free.
+    for (name, queries, extra, elements, tolerance) in [
+        ("model", "380", vec!["--basis", "model"], 19, 1e-9),
+        ("entrance", "300", vec![], 50, 1e-7),
+    ] {
+        let (truth, fitted, summary) = chain(&dir, &model, name, queries, &extra);
+        assert_eq!(summary["elements"], elements, "{name}");
+        assert_eq!(summary["basis"]["kind"], name);
+        let scale: f64 = truth.iter().sum::<f64>();
+        for (t, f) in truth.iter().zip(&fitted) {
+            assert!((t - f).abs() <= tolerance * scale, "{name}: {t} vs {f}");
+        }
+        if name == "entrance" {
+            assert_eq!(summary["basis"]["guided_modes"], 23);
+            assert_eq!(summary["basis"]["labels"][0], "LP01");
+        }
     }
+    // The ideal lantern's ports lie in the span of the entrance's guided modes (and of the square
+    // basis's, which are the model's own here), so both fits also predict screens with content
+    // beyond the 18 probed modes (0.3 rad RMS over Noll 20..40).
+    for name in ["entrance", "model"] {
+        let json = dir.join(format!("compare-{name}.json"));
+        let printed = succeeds(lantern(&[
+            "model",
+            "compare",
+            "--model",
+            s(&dir.join(format!("fitted-{name}.npz"))),
+            "--reference",
+            s(&model),
+            "--screens",
+            "20",
+            "--higher-order-rms-rad",
+            "0.3",
+            "--higher-order-noll",
+            "40",
+            "--json",
+            s(&json),
+        ]));
+        assert!(printed.contains("plus 0.3 rad RMS up to Noll 40"), "{printed}");
+        let c: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+        let worst = c["intensity_max"].as_f64().unwrap();
+        assert!(worst <= 1e-6, "{name}: {worst:e}");
+    }
+    // Photon noise: the fit weighted by the counts' variance says so.
+    let plan = dir.join("plan-entrance");
+    let y = dir.join("y-photons.npy");
+    succeeds(lantern(&[
+        "calib",
+        "simulate",
+        "--plan",
+        s(&plan),
+        "--lantern",
+        s(&model),
+        "--photons",
+        "1e5",
+        "--out",
+        s(&y),
+    ]));
+    let a = dir.join("A-photons.npy");
+    succeeds(lantern(&[
+        "calib",
+        "fit",
+        "--plan",
+        s(&plan),
+        "--intensities",
+        s(&y),
+        "--out",
+        s(&a),
+        "--photons",
+        "1e5",
+    ]));
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("A-photons.json")).unwrap()).unwrap();
+    assert!(
+        json["noise_model"]
+            .as_str()
+            .unwrap()
+            .contains("Poisson, 100000 photons"),
+        "{json}"
+    );
+    let chi2 = json["reduced_chi_square_per_port"].as_array().unwrap();
+    assert!(
+        chi2.iter().all(|v| (0.7..1.4).contains(&v.as_f64().unwrap())),
+        "{chi2:?}"
+    );
     // A model without the N - 1 modes of the fitting basis is refused, nothing written.
     let m9 = dir.join("m9.npz");
-    assert!(
-        lantern(&["model", "build", "--pupil-pixels", "24", "--out", s(&m9)])
-            .status
-            .success()
-    );
+    succeeds(lantern(&["model", "build", "--pupil-pixels", "24", "--out", s(&m9)]));
+    for basis in ["entrance", "model"] {
+        let refused = lantern(&[
+            "calib",
+            "plan",
+            "--model",
+            s(&m9),
+            "--queries",
+            "380",
+            "--basis",
+            basis,
+            "--out",
+            s(&dir.join("p9")),
+        ]);
+        assert_refused(&refused, &["m9.npz", "9 modes", "18"]);
+        assert!(!dir.join("p9").exists());
+    }
+    // Too few probes for the entrance basis's 2K reals a row.
     let refused = lantern(&[
         "calib",
         "plan",
         "--model",
-        s(&m9),
+        s(&model),
         "--queries",
-        "380",
+        "60",
         "--out",
-        s(&dir.join("p9")),
+        s(&dir.join("p60")),
     ]);
-    assert_refused(&refused, &["m9.npz", "9 modes", "18"]);
-    assert!(!dir.join("p9").exists());
+    assert_refused(&refused, &["m.npz", "60 probes", "50", "100"]);
     // Intensities of another plan's length are refused.
     write_f64(&dir.join("short.npy"), &[361, 19], &vec![0.01; 361 * 19]);
     let short = lantern(&[
         "calib",
         "fit",
         "--plan",
-        s(&plan),
+        s(&dir.join("plan-model")),
         "--intensities",
         s(&dir.join("short.npy")),
         "--out",
         s(&dir.join("B.npy")),
     ]);
-    assert_refused(&short, &["short.npy", "intensities", "[380, 19]"]);
+    assert_refused(&short, &["short.npy", "intensities", "[380, N]"]);
 }

@@ -312,6 +312,20 @@ fn paper_job_writes_its_report_and_figures() {
     assert_eq!(lantern_stage["jacobian_singular_values"].as_array().unwrap().len(), 9);
     let strehl = summary["Closed loop"]["D/r0=16/single"].as_f64().unwrap();
     assert!(strehl > 0.0 && strehl <= 1.0, "{strehl}");
+    // Characterization of the BPM lantern from a plan on the ideal one: the entrance basis
+    // predicts it several times better than the paper's square basis made on the ideal lantern
+    // (measured 3.8e-3 against 3.0e-2 on this coarse propagation); on the ideal lantern as its own
+    // bench the square basis is right (9e-5).
+    let fits = summary["Characterization"]["fits"].as_array().unwrap();
+    let median = |bench: &str, basis: &str| {
+        fits.iter()
+            .find(|f| f["bench"] == bench && f["basis"] == basis)
+            .and_then(|f| f["intensity_median"].as_f64())
+            .unwrap_or_else(|| panic!("{bench} / {basis} missing: {fits:?}"))
+    };
+    assert!(median("BPM", "entrance") < median("BPM", "model") / 3.0, "{fits:?}");
+    assert!(median("ideal", "model") < 1e-3, "{fits:?}");
+    assert!(report.contains("## Characterization") && report.contains("| BPM | entrance | 50 |"));
     let design = &summary["Lantern design"];
     assert!(design["best"]["full"]["crb_rad"].as_f64().unwrap() > 0.0, "{design}");
     std::fs::remove_dir_all(&dir).unwrap();

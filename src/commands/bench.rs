@@ -141,11 +141,15 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     let c: Vec<f64> = (0..m).map(|i| 0.3 * ((i as f64 + 1.0) * 1.7).sin()).collect();
     // Characterization of a random 19-port problem, Q = N^2 probes, 0.1 % read noise.
     let problem = SyntheticProblem::draw(19, 19 * 19, 1e-3, 1);
-    let probes = ProbeSet::new("bench", 19, problem.fields, problem.intensities)?;
+    let probes = ProbeSet::new("bench", 19, 19, problem.fields, problem.intensities)?;
     let rows = pool.install(|| {
         let solve = |method, refine| {
             median_us(args.samples.min(9), || {
-                black_box(characterize("bench", &probes, SolveOptions { method, refine }).ok());
+                black_box(characterize("bench", &probes, SolveOptions {
+                        method,
+                        refine,
+                        ..SolveOptions::default()
+                    }).ok());
             })
         };
         let characterization = solve(Method::Lifted, true);

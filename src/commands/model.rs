@@ -3,12 +3,11 @@
 use std::path::{Path, PathBuf};
 
 use clap::Subcommand;
-use lantern_calib::paper_draw_between;
+use lantern_calib::screen_comparison::{ScreenSpec, compare_on_screens};
 use lantern_model::array_io::{Array, read_npy, write_npy};
 use lantern_model::bpm_basis::load_basis;
 use lantern_model::dense::singular_values;
 use lantern_model::ideal_lantern::IdealLanternSpec;
-use lantern_model::model_comparison::compare_models;
 use lantern_model::model_file::{load_model, save_model};
 use lantern_model::{Injection, LanternModel, LanternOptics};
 
@@ -66,6 +65,14 @@ pub enum ModelCommand {
         min_rms_rad: f64,
         #[arg(long, default_value_t = 1.0)]
         max_rms_rad: f64,
+        /// Content beyond the models' modes: an isotropic random direction over the Zernikes
+        /// after them, up to --higher-order-noll, of this RMS (rad; 0: none). Both models' modes
+        /// must be the Zernikes Noll 2..M+1.
+        #[arg(long, default_value_t = 0.0)]
+        higher_order_rms_rad: f64,
+        /// The last Noll index of the higher-order content.
+        #[arg(long, default_value_t = 100)]
+        higher_order_noll: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Also write the figures as JSON.
@@ -103,11 +110,7 @@ pub fn build_from_basis_file(injection: Injection, modes: usize, path: &Path) ->
     }
     let injection = injection.validated()?;
     let basis = load_basis(path)?;
-    let n = basis.len();
-    let mut identity = vec![lantern_model::C64::default(); n * n];
-    for i in 0..n {
-        identity[i * n + i] = lantern_model::C64::new(1.0, 0.0);
-    }
+    let identity = lantern_model::propagation::identity(basis.len());
     let nolls: Vec<usize> = (2..2 + modes).collect();
     let card = ModelCard::from_file(path, &injection, &nolls);
     let optics = LanternOptics::new(injection, &nolls, basis, identity)?;
@@ -173,15 +176,23 @@ pub fn run(command: ModelCommand) -> Result<(), CliError> {
             screens,
             min_rms_rad,
             max_rms_rad,
+            higher_order_rms_rad,
+            higher_order_noll,
             seed,
             json,
         } => {
             let (a, b) = (load_model(&model)?, load_model(&reference)?);
-            let draw = paper_draw_between(screens.max(1), b.n_modes(), min_rms_rad, max_rms_rad, seed)?;
-            let c = compare_models(&a, &b, &draw)
+            let spec = ScreenSpec::in_modes(screens, (min_rms_rad, max_rms_rad), seed)
+                .with_higher_order(higher_order_rms_rad, higher_order_noll);
+            let c = compare_on_screens(&a, &b, &spec)
                 .map_err(|e| CliError::Usage(format!("{} against {}: {e}", model.display(), reference.display())))?;
+            let beyond = if higher_order_rms_rad > 0.0 {
+                format!(" plus {higher_order_rms_rad} rad RMS up to Noll {higher_order_noll}")
+            } else {
+                String::new()
+            };
             println!(
-                "{} against {}: port intensities differ by {:.3e} (median) and {:.3e} (worst) over {} screens of RMS uniform in [{min_rms_rad}, {max_rms_rad}] rad; Jacobian at flat by {:.3e}; flat throughput {:.5} against {:.5}",
+                "{} against {}: port intensities differ by {:.3e} (median) and {:.3e} (worst) over {} screens of RMS uniform in [{min_rms_rad}, {max_rms_rad}] rad{beyond}; Jacobian at flat by {:.3e}; flat throughput {:.5} against {:.5}",
                 model.display(),
                 reference.display(),
                 c.intensity_median,
