@@ -108,7 +108,7 @@ mod tests {
 
     #[test]
     fn relative_difference_and_median() {
-        assert!((relative_difference(&[3.0, 4.0], &[0.0, 5.0]) - 0.6).abs() < 1e-15);
+        assert!((relative_difference(&[3.0, 4.0], &[0.0, 5.0]) - 10f64.sqrt() / 5.0).abs() < 1e-15);
         assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
         assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
         assert!(median(&[]).is_nan());
