@@ -129,6 +129,7 @@ fn bad_geometries_are_refused_in_one_line() {
             SMALL.replace("core_index = 1.46076", "core_index = 1.44"),
             "guide nothing",
         ),
+        (SMALL.replace("radius_um = 0.55", "radius_um = 0.05"), "guides no mode"),
         (
             SMALL.replace("taper_factor = 4.0", "taper_factor = 40.0"),
             "widen the grid",

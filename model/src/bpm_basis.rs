@@ -320,32 +320,51 @@ impl BasisRun {
                 expected: "> 0".into(),
             });
         }
+        for port in 0..self.geometry.ports() {
+            self.single_mode_core(port)?;
+        }
         Ok(self)
     }
 
-    /// The LP01 field of port `p`'s core at the single-mode end, with unit power on the grid.
-    pub fn launch(&self, grid: &Grid, port: usize) -> Field {
+    /// The step-index fibre of port `port`'s core at the single-mode end and its LP01 mode; an
+    /// error when the core is too weak for the mode solver to find it.
+    fn single_mode_core(&self, port: usize) -> Result<(StepIndexFibre, crate::fibre_modes::LpMode)> {
         let g = &self.geometry;
         let s = g.scale_at(g.length_um);
-        let core = g.cores[port];
         let fibre = StepIndexFibre {
-            core_radius_um: core.radius_um * s,
+            core_radius_um: g.cores[port].radius_um * s,
             core_index: g.core_index,
             cladding_index: g.cladding_index,
             wavelength_um: g.wavelength_um,
         };
-        let mode = fibre.guided_modes().expect("validated indices guide LP01")[0];
+        match fibre.guided_modes()?.first() {
+            Some(&mode) => Ok((fibre, mode)),
+            None => Err(ModelError::Physics(format!(
+                "core {port} at the single-mode end (radius {:.3} um, V = {:.3}) guides no mode the solver finds: \
+                 widen the cores, raise their index or the taper factor",
+                fibre.core_radius_um,
+                fibre.v_number()
+            ))),
+        }
+    }
+
+    /// The LP01 field of port `p`'s core at the single-mode end, with unit power on the grid.
+    pub fn launch(&self, grid: &Grid, port: usize) -> Result<Field> {
+        let g = &self.geometry;
+        let s = g.scale_at(g.length_um);
+        let core = g.cores[port];
+        let (fibre, mode) = self.single_mode_core(port)?;
         let samples = fibre.sample(&mode, grid, core.x_um * s, core.y_um * s);
         let norm = (samples.iter().map(|v| v * v).sum::<f64>() * grid.weight()).sqrt();
         let values: Vec<C64> = samples.iter().map(|v| C64::new(v / norm, 0.0)).collect();
-        Field::from_complex(grid.nx, &values)
+        Ok(Field::from_complex(grid.nx, &values))
     }
 
     /// Back-propagates one port at `steps` steps; `on_step` is called after every step.
     fn solve_port(&self, port: usize, steps: usize, on_step: &(dyn Fn() + Sync)) -> Result<Solve> {
         let mut prop = self.propagator(steps)?;
         let launch_grid = self.grid_at(self.geometry.length_um);
-        let mut field = self.launch(&launch_grid, port);
+        let mut field = self.launch(&launch_grid, port)?;
         let mut power_along_z = Vec::with_capacity(steps + 1);
         power_along_z.push(field.norm_sqr() * launch_grid.weight());
         // In the scaled frame the squared norm is the power.
@@ -403,12 +422,12 @@ impl BasisRun {
         let mut field = Field::from_complex(grid.nx, &values);
         self.march(&mut prop, &mut field, steps, false, &mut |_| {});
         let out = field.to_complex();
-        Ok((0..self.geometry.ports())
+        (0..self.geometry.ports())
             .map(|p| {
-                let launch = self.launch(&grid, p);
-                out.iter().zip(&launch.re).map(|(e, l)| e * l).sum::<C64>() * grid.weight()
+                let launch = self.launch(&grid, p)?;
+                Ok(out.iter().zip(&launch.re).map(|(e, l)| e * l).sum::<C64>() * grid.weight())
             })
-            .collect())
+            .collect()
     }
 
     /// For each port, the lower-numbered port and the symmetry of the lantern that maps that

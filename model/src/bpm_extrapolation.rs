@@ -104,18 +104,14 @@ pub fn extrapolate(coarse: &[C64], fine: &[C64], modes: &InputBasis) -> Extrapol
 mod tests {
     use super::*;
 
-    /// A field whose mode coefficients carry errors `exp(e dz^2)` (phases of a radian and more
-    /// at the coarse step, and an amplitude part) is recovered to the next order, where the
-    /// linear extrapolation is off by the size of the phase squared.
-    #[test]
-    fn the_logarithm_of_phase_errors_is_extrapolated() {
-        let grid = Grid::cell_centred(48, 48.0);
-        let g = LanternGeometry {
+    /// A straight lantern whose entrance, `cladding_radius_um` in its jacket, guides several modes.
+    fn entrance(cladding_radius_um: f64) -> LanternGeometry {
+        LanternGeometry {
             wavelength_um: 1.55,
             jacket_index: 1.445,
             cladding_index: 1.4504,
             core_index: 1.46,
-            cladding_radius_um: 12.0,
+            cladding_radius_um,
             length_um: 1000.0,
             taper_factor: 1.0,
             taper: Default::default(),
@@ -124,8 +120,16 @@ mod tests {
                 y_um: 0.0,
                 radius_um: 0.5,
             }],
-        };
-        let modes = entrance_modes(&g, &grid).unwrap();
+        }
+    }
+
+    /// A field whose mode coefficients carry errors `exp(e dz^2)` (phases of a radian and more
+    /// at the coarse step, and an amplitude part) is recovered to the next order, where the
+    /// linear extrapolation is off by the size of the phase squared.
+    #[test]
+    fn the_logarithm_of_phase_errors_is_extrapolated() {
+        let grid = Grid::cell_centred(48, 48.0);
+        let modes = entrance_modes(&entrance(12.0), &grid).unwrap();
         let k = modes.len();
         assert!(k > 5, "{k} modes");
         let truth: Vec<C64> = (0..k)
@@ -172,22 +176,7 @@ mod tests {
     #[test]
     fn small_coefficients_and_the_remainder() {
         let grid = Grid::cell_centred(40, 40.0);
-        let g = LanternGeometry {
-            wavelength_um: 1.55,
-            jacket_index: 1.445,
-            cladding_index: 1.4504,
-            core_index: 1.46,
-            cladding_radius_um: 10.0,
-            length_um: 1000.0,
-            taper_factor: 1.0,
-            taper: Default::default(),
-            cores: vec![crate::lantern_geometry::Core {
-                x_um: 0.0,
-                y_um: 0.0,
-                radius_um: 0.5,
-            }],
-        };
-        let modes = entrance_modes(&g, &grid).unwrap();
+        let modes = entrance_modes(&entrance(10.0), &grid).unwrap();
         let k = modes.len();
         // Modes 0 and 2 with phase errors of their own; mode 1 with 1e-5 of mode 0's amplitude,
         // below the logarithm's threshold.
