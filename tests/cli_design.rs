@@ -201,3 +201,28 @@ fn bad_input_is_refused_in_one_line() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("0 <= i < n"));
 }
+
+/// A design file (the shipped best design) is evaluated whole: its f-number and sensed modes come
+/// from the file, and a flag overrides them.
+#[test]
+fn evaluate_reads_the_design_file_whole() {
+    let dir = scratch("design-file");
+    let best = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/design-19port-best.toml");
+    let run = |extra: &[&str]| {
+        let path = dir.join("figures.json");
+        let mut args = vec!["design", "evaluate", "--geometry", best, "--fidelity", "ideal"];
+        args.extend_from_slice(extra);
+        args.extend(["--json", path.to_str().unwrap()]);
+        let out = lantern(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        json(&path)
+    };
+    let whole = run(&[]);
+    let f = whole["f_number"].as_f64().unwrap();
+    assert!((f - 6.497787670972013).abs() < 1e-12, "{whole}");
+    assert_eq!(whole["sensed_nolls"], serde_json::json!([2, 3, 4, 5, 6, 7, 8, 9, 10]));
+    let overridden = run(&["--f-number", "7", "--modes", "4"]);
+    assert_eq!(overridden["f_number"], 7.0);
+    assert_eq!(overridden["sensed_nolls"], serde_json::json!([2, 3, 4, 5]));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

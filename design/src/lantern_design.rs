@@ -172,6 +172,20 @@ impl LanternDesign {
         })
     }
 
+    /// A design from TOML (a `best_design.toml`, or a study's `[design]` table on its own), its
+    /// sensed modes checked.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        let design: Self = toml::from_str(text)
+            .map_err(|e| DesignError::config(origin, lantern_model::toml_errors::describe_toml_error(text, &e)))?;
+        design.check_modes()?;
+        Ok(design)
+    }
+
+    /// Whether a TOML text is a design (it has `rings`) rather than a `lantern bpm` geometry.
+    pub fn is_design_toml(text: &str) -> bool {
+        text.parse::<toml::Table>().is_ok_and(|t| t.contains_key("rings"))
+    }
+
     /// The design as TOML (the `[design]` table of a study's config).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("a design serialises")

@@ -59,15 +59,16 @@ pub struct OptimizeArgs {
 
 #[derive(Args)]
 pub struct EvaluateArgs {
-    /// Lantern geometry (TOML), e.g. examples/paper-19port.toml or a best.toml.
+    /// Lantern geometry (TOML), e.g. examples/paper-19port.toml or a best.toml; or a design
+    /// (a best_design.toml), which also gives the f-number and the sensed modes.
     #[arg(long)]
     pub geometry: PathBuf,
-    /// Injection f-number.
-    #[arg(long, default_value_t = 6.5)]
-    pub f_number: f64,
-    /// Sensed Zernike modes, Noll 2..=(modes + 1).
-    #[arg(long, default_value_t = 9)]
-    pub modes: usize,
+    /// Injection f-number (default: the design's, else 6.5).
+    #[arg(long)]
+    pub f_number: Option<f64>,
+    /// Sensed Zernike modes, Noll 2..=(modes + 1) (default: the design's, else 9).
+    #[arg(long)]
+    pub modes: Option<usize>,
     /// `fast` or `full` (the config's levels, by default the coarse and the paper's BPM grid), or `ideal`.
     #[arg(long, default_value = "fast")]
     pub fidelity: String,
@@ -491,8 +492,21 @@ fn plot_layouts(path: &Path, paper: &LanternGeometry, best: &LanternGeometry) ->
     image_grid(path, "Index above the jacket (um axes)", &images, 2)
 }
 
+/// The lantern `design evaluate` is given: a geometry file, or a design file (recognised by its
+/// `rings`) with its f-number and sensed modes.
+fn evaluated_lantern(path: &Path) -> Result<(LanternGeometry, Option<LanternDesign>), CliError> {
+    let text = std::fs::read_to_string(path).map_err(|e| CliError::io(path, e))?;
+    let origin = path.display().to_string();
+    if LanternDesign::is_design_toml(&text) {
+        let design = LanternDesign::from_toml(&text, &origin)?;
+        Ok((design.geometry()?, Some(design)))
+    } else {
+        Ok((LanternGeometry::from_toml(&text, &origin)?, None))
+    }
+}
+
 fn evaluate(args: &EvaluateArgs) -> Result<(), CliError> {
-    let geometry = LanternGeometry::load(&args.geometry)?;
+    let (geometry, from_design) = evaluated_lantern(&args.geometry)?;
     let config = match &args.config {
         Some(path) => DesignConfig::load(path)?,
         None => DesignConfig::default(),
@@ -507,17 +521,25 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), CliError> {
             )));
         }
     };
-    if args.modes == 0 {
+    if args.modes == Some(0) {
         return Err(CliError::Usage("--modes must be at least 1".into()));
     }
+    let f_number = args
+        .f_number
+        .or(from_design.as_ref().map(|d| d.f_number))
+        .unwrap_or(6.5);
+    let nolls: Vec<usize> = match (args.modes, &from_design) {
+        (Some(m), _) => (2..2 + m).collect(),
+        (None, Some(design)) => design.sensed_nolls.clone(),
+        (None, None) => (2..11).collect(),
+    };
     let injection = Injection {
         pupil_pixels: config.pupil_pixels,
-        f_number: args.f_number,
+        f_number,
         wavelength_m: geometry.wavelength_um * 1e-6,
         ..Injection::default()
     }
     .validated()?;
-    let nolls: Vec<usize> = (2..2 + args.modes).collect();
     let steps = fidelity
         .basis_run(&geometry)?
         .map_or(0, |r| r.steps_per_port() * r.geometry.ports());
@@ -527,14 +549,15 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), CliError> {
     bar.finish_and_clear();
     let f = figures_of_merit(&model, &config.merit)?;
     println!(
-        "design {} at f/{} on the {}",
+        "design {} at f/{f_number} sensing Noll {nolls:?} on the {}",
         args.geometry.display(),
-        args.f_number,
         fidelity.describe()
     );
     println!(
         "  Cramer-Rao bound at flat ({:.0e} photons): {:.4e} rad RMS over {} modes",
-        config.merit.photons, f.crb_rad, args.modes
+        config.merit.photons,
+        f.crb_rad,
+        nolls.len()
     );
     println!("  Jacobian condition number: {:.3}", f.condition_number);
     println!(
@@ -547,7 +570,7 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), CliError> {
         quantum_limit_rad(&model, config.merit.photons)
     );
     if let Some(path) = &args.json {
-        let v = json!({"geometry": args.geometry, "f_number": args.f_number, "modes": args.modes,
+        let v = json!({"geometry": args.geometry, "f_number": f_number, "sensed_nolls": nolls,
             "fidelity": fidelity.describe(), "figures": f});
         write_text(path, &serde_json::to_string_pretty(&v).expect("serialises"))?;
     }
