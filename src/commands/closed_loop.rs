@@ -338,6 +338,13 @@ pub fn scenario_with(args: &LoopArgs) -> Result<Scenario, CliError> {
     if let Some(f) = args.frames {
         scenario.control.frames = f;
     }
+    // Recorded in summary.json's scenario.
+    if let Some(m) = &args.model {
+        scenario.lantern.model = Some(m.clone());
+    }
+    if let Some(n) = &args.net {
+        scenario.lantern.network = Some(n.clone());
+    }
     scenario
         .validate()
         .map_err(|e| CliError::Usage(format!("{}: {e}", args.config.display())))?;

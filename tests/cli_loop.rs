@@ -1,0 +1,113 @@
+//! End to end through the binary: `lantern loop` on a small scenario with the command line's
+//! overrides (`--dr0`, `--r0-wavelength-m`, `--frames`, `--lantern-photons`, `--model`, `--net`),
+//! its summary.json, and a bad scenario refused in one line.
+
+mod common;
+
+use common::{assert_refused, lantern, scratch};
+
+/// A 48-pixel pupil, a 20-mode DM, the lantern's model on 24 pixels.
+const SMALL: &str = r#"
+[telescope]
+diameter_m = 10.0
+pupil_pixels = 48
+wavelength_m = 1.55e-6
+[turbulence]
+d_over_r0 = [8.0]
+[dm]
+modes = 20
+[pyramid]
+modulation_steps = 8
+[lantern]
+pupil_pixels = 24
+[control]
+frames = 100
+lantern_start_frame = 10
+[ncpa]
+nolls = [4]
+rad = [0.3]
+"#;
+
+fn succeeds(out: std::process::Output) -> String {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+#[test]
+fn loop_runs_with_the_command_lines_overrides() {
+    let dir = scratch("loop");
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
+    let (model, net, out) = (dir.join("m.npz"), dir.join("net.npz"), dir.join("out"));
+    succeeds(lantern(&[
+        "model",
+        "build",
+        "--pupil-pixels",
+        "24",
+        "--out",
+        &s(&model),
+    ]));
+    succeeds(lantern(&[
+        "nn",
+        "train",
+        "--model",
+        &s(&model),
+        "--samples",
+        "300",
+        "--test-samples",
+        "50",
+        "--epochs",
+        "1",
+        "--out",
+        &s(&net),
+    ]));
+    let printed = succeeds(lantern(&[
+        "loop",
+        "--config",
+        &s(&config),
+        "--out",
+        &s(&out),
+        "--configs",
+        "single,linear,nn,gradient",
+        "--model",
+        &s(&model),
+        "--net",
+        &s(&net),
+        "--lantern-photons",
+        "1000",
+        "--r0-wavelength-m",
+        "1.55e-6",
+        "--dr0",
+        "2,4",
+        "--frames",
+        "40",
+    ]));
+    assert!(printed.contains("eventual Strehl"), "{printed}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let runs = summary["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 8, "4 configurations at 2 D/r0");
+    for r in runs {
+        assert_eq!(r["frames"], 40, "{r}");
+        // D/r0 given at the sensing wavelength is the D/r0 there.
+        assert_eq!(r["d_over_r0"], r["d_over_r0_at_sensing"], "{r}");
+        let strehl = r["eventual_strehl"].as_f64().unwrap();
+        assert!(strehl > 0.0 && strehl <= 1.0, "{r}");
+    }
+    let scenario = &summary["scenario"];
+    assert_eq!(scenario["turbulence"]["r0_wavelength_m"], 1.55e-6);
+    assert_eq!(scenario["turbulence"]["d_over_r0"], serde_json::json!([2.0, 4.0]));
+    assert_eq!(scenario["lantern"]["photons"], 1000.0);
+    assert_eq!(scenario["lantern"]["model"], s(&model));
+    assert_eq!(scenario["lantern"]["network"], s(&net));
+    assert!(out.join("strehl.csv").exists());
+
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, SMALL.replace("modes = 20", "modes = 20\nactuators = 4")).unwrap();
+    assert_refused(
+        &lantern(&["loop", "--config", &s(&bad), "--out", &s(&dir.join("bad-out"))]),
+        &["bad.toml", "actuators"],
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
