@@ -197,9 +197,10 @@ fn forward_propagation_agrees_with_the_basis() {
 /// The paper's lantern converges in what the ports see, on 300 screens of the paper's draw: the
 /// default basis (extrapolated from dz = 25 and 12.5 um) moves by less than 1e-3 (median; 5e-3 at
 /// worst; its Jacobian at flat 1e-3) when its steps are halved, and is within 1e-3 of the
-/// extrapolation at an eighth of its steps; one solve converges at second order (25, 12.5,
-/// 6.25 um), the extrapolation faster. The solves are shared through a cache in a temporary
-/// folder. About 20 minutes on two cores (`cargo test --release -p lantern-model --test bpm_basis
+/// extrapolation at an eighth of its steps; one solve (25, 12.5, 6.25 um) and the extrapolation
+/// both converge at second order, the extrapolation with a constant 33 times smaller. The solves
+/// are shared through a cache in a temporary folder. About an hour on two shared cores (3510 s
+/// measured; `cargo test --release -p lantern-model --test bpm_basis
 /// paper_lantern_basis_converges_in_dz -- --ignored --nocapture`).
 #[test]
 #[ignore]
