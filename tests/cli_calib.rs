@@ -177,6 +177,29 @@ fn succeeds(out: std::process::Output) -> String {
 
 /// `plan` (with `extra` arguments) -> `simulate` -> `fit --model-out` on `model`; the fitted
 /// model's and the truth's intensities on new aberrations, and the plan's summary.
+/// `lantern calib simulate` of `plan` on `model` into `y`.
+fn simulate(plan: &Path, model: &Path, y: &Path, extra: &[&str]) {
+    let mut args = vec![
+        "calib",
+        "simulate",
+        "--plan",
+        s(plan),
+        "--lantern",
+        s(model),
+        "--out",
+        s(y),
+    ];
+    args.extend(extra);
+    succeeds(lantern(&args));
+}
+
+/// `lantern calib fit` of `plan` to the intensities `y`, `A` written to `a`.
+fn fit(plan: &Path, y: &Path, a: &Path, extra: &[&str]) {
+    let mut args = vec!["calib", "fit", "--plan", s(plan), "--intensities", s(y), "--out", s(a)];
+    args.extend(extra);
+    succeeds(lantern(&args));
+}
+
 fn chain(
     dir: &Path,
     model: &Path,
@@ -200,30 +223,10 @@ fn chain(
     args.extend(extra);
     succeeds(lantern(&args));
     let y = dir.join(format!("y-{name}.npy"));
-    succeeds(lantern(&[
-        "calib",
-        "simulate",
-        "--plan",
-        s(&plan),
-        "--lantern",
-        s(model),
-        "--out",
-        s(&y),
-    ]));
+    simulate(&plan, model, &y, &[]);
     let fitted = dir.join(format!("fitted-{name}.npz"));
     let a = dir.join(format!("A-{name}.npy"));
-    succeeds(lantern(&[
-        "calib",
-        "fit",
-        "--plan",
-        s(&plan),
-        "--intensities",
-        s(&y),
-        "--out",
-        s(&a),
-        "--model-out",
-        s(&fitted),
-    ]));
+    fit(&plan, &y, &a, &["--model-out", s(&fitted)]);
     let c: Vec<f64> = (0..4 * 18).map(|i| 0.4 * ((i as f64) * 0.91).sin()).collect();
     let cp = dir.join("c.npy");
     write_f64(&cp, &[4, 18], &c);
@@ -311,31 +314,9 @@ fn plan_simulate_fit_returns_the_ideal_lantern() {
     // Photon noise: the fit weighted by the counts' variance says so.
     let plan = dir.join("plan-entrance");
     let y = dir.join("y-photons.npy");
-    succeeds(lantern(&[
-        "calib",
-        "simulate",
-        "--plan",
-        s(&plan),
-        "--lantern",
-        s(&model),
-        "--photons",
-        "1e5",
-        "--out",
-        s(&y),
-    ]));
+    simulate(&plan, &model, &y, &["--photons", "1e5"]);
     let a = dir.join("A-photons.npy");
-    succeeds(lantern(&[
-        "calib",
-        "fit",
-        "--plan",
-        s(&plan),
-        "--intensities",
-        s(&y),
-        "--out",
-        s(&a),
-        "--photons",
-        "1e5",
-    ]));
+    fit(&plan, &y, &a, &["--photons", "1e5"]);
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("A-photons.json")).unwrap()).unwrap();
     assert!(

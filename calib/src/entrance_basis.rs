@@ -40,7 +40,7 @@ impl Default for EntranceBasisSpec {
     /// The paper's entrance; 27 components beyond its 23 guided modes (`K = 50`). Measured on the
     /// paper's beam-propagated lantern (dz = 25 um) from a plan on the ideal one, 2 N^2 probes,
     /// 0.1 % read noise: the median relative intensity error on new screens is 7.6e-4 with the
-    /// guided modes alone, 5.5e-4 with 12 components, 3.9e-4 with 27 and 4.2e-4 with 40 (README,
+    /// guided modes alone, 5.5e-4 with 12 components, 3.9e-4 with 27 and 4.2e-4 with 40 (docs/characterization.md,
     /// "Characterization of a lantern the model does not know").
     fn default() -> Self {
         Self {

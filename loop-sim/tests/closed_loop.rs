@@ -318,7 +318,7 @@ fn the_normalised_lantern_corrects_the_ncpa_where_the_raw_one_loses_to_the_pyram
     assert!(normalised > single + 0.02, "normalised {normalised} vs single {single}");
 }
 
-/// The limit of the normalisation (README, "Closed loop"): on this 30-mode DM the uncorrected
+/// The limit of the normalisation (docs/closed-loop.md): on this 30-mode DM the uncorrected
 /// halo from D/r0 = 6 on falls at the lantern core's edge, unevenly over the ports, and the
 /// normalised lantern loses to the pyramid alone until the flux guard stops it. Prints the table;
 /// asserts only that the normalisation still helps at D/r0 = 4.

@@ -233,7 +233,6 @@ pub struct Propagator {
     grid: Grid,
     k0: f64,
     n0: f64,
-    dz: f64,
     axis: Axis,
     /// The x factor's result, on which the y factor may run in place.
     rhs: Field,
@@ -279,7 +278,6 @@ impl Propagator {
             grid,
             k0,
             n0,
-            dz: settings.dz_um,
             rhs: Field::zeros(n),
             panel: Panel {
                 re: panel_plane(),
@@ -299,11 +297,6 @@ impl Propagator {
     /// The grid (micrometres).
     pub fn grid(&self) -> &Grid {
         &self.grid
-    }
-
-    /// Step size (um).
-    pub fn dz_um(&self) -> f64 {
-        self.dz
     }
 
     /// The reference index it was made with.
@@ -791,7 +784,7 @@ mod tests {
             pitch_um: 1.0,
         };
         {
-            let ops = |w: f64| HalfStep::new(&prop.axis, w * prop.dz, prop.k0, reference);
+            let ops = |w: f64| HalfStep::new(&prop.axis, w * settings.dz_um, prop.k0, reference);
             let (full, half) = (ops(1.0), ops(0.5));
             let factor = |v: &[C64], n2: &[f64], op: &HalfStep, along_x: bool| {
                 apply(op, n2, &solve(op, n2, v, n, along_x), n, along_x)
@@ -810,7 +803,7 @@ mod tests {
                     pitch_um: 1.0,
                 }
             };
-            let dz = prop.dz;
+            let dz = settings.dz_um;
             prop.propagate(&mut field, &[dz, dz], &mut index_at, &mut |_| {});
             let got = field.to_complex();
             let worst = got.iter().zip(&want).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);

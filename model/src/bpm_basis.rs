@@ -258,13 +258,9 @@ impl BasisRun {
         self.scale_frame(field, end, towards_entrance, false);
     }
 
-    /// A propagator at `steps` steps over the length.
-    fn propagator(&self, steps: usize) -> Result<Propagator> {
-        let settings = BpmSettings {
-            dz_um: self.geometry.length_um / steps as f64,
-            ..self.settings
-        };
-        Propagator::new(&settings, self.geometry.wavelength_um, self.n0())
+    /// A propagator on the run's grid (the steps are given to each march).
+    fn propagator(&self) -> Result<Propagator> {
+        Propagator::new(&self.settings, self.geometry.wavelength_um, self.n0())
     }
 
     /// The kept window, a sub-grid of the BPM grid at the entrance centred on the axis.
@@ -362,7 +358,7 @@ impl BasisRun {
 
     /// Back-propagates one port at `steps` steps; `on_step` is called after every step.
     fn solve_port(&self, port: usize, steps: usize, on_step: &(dyn Fn() + Sync)) -> Result<Solve> {
-        let mut prop = self.propagator(steps)?;
+        let mut prop = self.propagator()?;
         let launch_grid = self.grid_at(self.geometry.length_um);
         let mut field = self.launch(&launch_grid, port)?;
         let mut power_along_z = Vec::with_capacity(steps + 1);
@@ -411,7 +407,7 @@ impl BasisRun {
                 "forward propagation checks a single solve: set richardson = false".into(),
             ));
         };
-        let mut prop = self.propagator(steps)?;
+        let mut prop = self.propagator()?;
         let grid = self.grid_at(self.geometry.length_um);
         let mut values = vec![C64::default(); grid.len()];
         for iy in 0..window.ny {
@@ -448,11 +444,12 @@ impl BasisRun {
     /// `cache_dir` when present there), the others mirrored from them.
     pub fn propagate_all(&self, cache_dir: Option<&Path>, on_step: &(dyn Fn() + Sync)) -> Result<Vec<PortField>> {
         let sources = self.mirror_sources();
+        let modes = self.extrapolation_modes()?;
         let propagated: Vec<Option<PortField>> = sources
             .par_iter()
             .enumerate()
             .map(|(p, source)| match source {
-                None => self.port_cached(p, cache_dir, on_step).map(Some),
+                None => self.port_with(p, cache_dir, on_step, modes.as_ref()).map(Some),
                 Some(_) => Ok(None),
             })
             .collect::<Result<_>>()?;
@@ -485,6 +482,27 @@ impl BasisRun {
 
     /// One port: each solve from the cache when present there, else computed (and stored there).
     pub fn port_cached(&self, port: usize, cache_dir: Option<&Path>, on_step: &(dyn Fn() + Sync)) -> Result<PortField> {
+        self.port_with(port, cache_dir, on_step, self.extrapolation_modes()?.as_ref())
+    }
+
+    /// The entrance's guided modes on the kept window when the run extrapolates (the same for
+    /// every port).
+    fn extrapolation_modes(&self) -> Result<Option<InputBasis>> {
+        if !self.settings.richardson {
+            return Ok(None);
+        }
+        let (window, _) = self.window()?;
+        Ok(Some(entrance_modes(&self.geometry, &window)?))
+    }
+
+    /// One port, extrapolated on `modes` when the run has two solves.
+    fn port_with(
+        &self,
+        port: usize,
+        cache_dir: Option<&Path>,
+        on_step: &(dyn Fn() + Sync),
+        modes: Option<&InputBasis>,
+    ) -> Result<PortField> {
         let solves: Vec<Solve> = self
             .solve_steps()
             .into_iter()
@@ -494,9 +512,8 @@ impl BasisRun {
         let (field, largest_phase_change_rad) = match &solves[..] {
             [one] => (one.field.clone(), None),
             [coarse, fine] => {
-                let (window, _) = self.window()?;
-                let modes = entrance_modes(&self.geometry, &window)?;
-                let e = extrapolate(&coarse.field, &fine.field, &modes);
+                let modes = modes.expect("an extrapolated run has its modes");
+                let e = extrapolate(&coarse.field, &fine.field, modes);
                 (e.field, Some(e.largest_phase_change_rad))
             }
             _ => unreachable!("one or two solves"),

@@ -72,7 +72,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         cutoff = scenario.control.cutoff_hz,
         r0_nm = scenario.turbulence.r0_wavelength_m * 1e9,
         ports = if scenario.lantern.normalise_flux {
-            "its ports normalised to the model's unaberrated flux (a departure from the paper: README, \"Closed loop\")"
+            "its ports normalised to the model's unaberrated flux (a departure from the paper: docs/closed-loop.md)"
         } else {
             "its raw port intensities, as the paper"
         },

@@ -76,7 +76,7 @@ pub struct SolveOptions {
 }
 
 impl Default for SolveOptions {
-    /// `lifted` then refinement: the most accurate in the study (README), and the start that
+    /// `lifted` then refinement: the most accurate in the study (docs/characterization.md), and the start that
     /// needs no basis probes; read noise alone.
     fn default() -> Self {
         Self {
