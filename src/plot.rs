@@ -60,17 +60,27 @@ pub fn line_plot(path: &Path, axes: &LineAxes, series: &[Series]) -> Result<(), 
     register_font();
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
-    draw_lines(&root, axes, series, false, path)?;
+    draw_lines(&root, axes, series, None, path)?;
     root.present().map_err(|e| plot_error(path, e))
 }
 
-/// A grid of line plots, `columns` wide; in each panel the first series is drawn bold and the
-/// others thin (the injected mode against the cross-talk of a linearity curve).
+/// How the series of a panel grid are told apart.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PanelStyle {
+    /// The first series bold and black, the others thin, no legend (the injected mode against the
+    /// cross-talk of a linearity curve).
+    HighlightFirst,
+    /// Series `i` in the colour [`line_plot`] gives series `i`, with a legend in every panel.
+    Legend,
+}
+
+/// A grid of line plots, `columns` wide.
 pub fn line_panels(
     path: &Path,
     title: &str,
     panels: &[(LineAxes, Vec<Series>)],
     columns: usize,
+    style: PanelStyle,
 ) -> Result<(), CliError> {
     register_font();
     let rows = panels.len().div_ceil(columns);
@@ -78,7 +88,7 @@ pub fn line_panels(
     root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
     let root = root.titled(title, (SANS, 22)).map_err(|e| plot_error(path, e))?;
     for ((axes, series), area) in panels.iter().zip(root.split_evenly((rows, columns)).iter()) {
-        draw_lines(area, axes, series, true, path)?;
+        draw_lines(area, axes, series, Some(style), path)?;
     }
     root.present().map_err(|e| plot_error(path, e))
 }
@@ -87,12 +97,13 @@ fn draw_lines(
     area: &DrawingArea<BitMapBackend, plotters::coord::Shift>,
     axes: &LineAxes,
     series: &[Series],
-    highlight_first: bool,
+    panel: Option<PanelStyle>,
     path: &Path,
 ) -> Result<(), CliError> {
+    let highlight_first = panel == Some(PanelStyle::HighlightFirst);
     let (x0, x1) = padded_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)), false);
     let (y0, y1) = padded_range(series.iter().flat_map(|s| s.points.iter().map(|p| p.1)), axes.log_y);
-    let (caption, labels) = if highlight_first { (16, 13) } else { (24, 16) };
+    let (caption, labels) = if panel.is_some() { (16, 13) } else { (24, 16) };
     let mut builder = ChartBuilder::on(area);
     builder
         .caption(axes.title, (SANS, caption))
@@ -136,7 +147,7 @@ fn draw_lines(
             if series.len() > 1 && !highlight_first {
                 chart
                     .configure_series_labels()
-                    .label_font((SANS, 16))
+                    .label_font((SANS, labels))
                     .background_style(WHITE.mix(0.85))
                     .border_style(BLACK)
                     .draw()

@@ -328,5 +328,33 @@ fn paper_job_writes_its_report_and_figures() {
     assert!(report.contains("## Characterization") && report.contains("| BPM | entrance | 50 |"));
     let design = &summary["Lantern design"];
     assert!(design["best"]["full"]["crb_rad"].as_f64().unwrap() > 0.0, "{design}");
+    // The run's record: every stage timed, the stages adding up to within the total, the machine.
+    let run = &summary["run"];
+    let stages = run["stages"].as_array().unwrap();
+    let names: Vec<&str> = stages.iter().map(|s| s["name"].as_str().unwrap()).collect();
+    assert_eq!(
+        names,
+        [
+            "lantern model",
+            "BPM lantern",
+            "reconstruction",
+            "characterization",
+            "closed loop",
+            "lantern design"
+        ]
+    );
+    let stage_sum: f64 = stages.iter().map(|s| s["wall_s"].as_f64().unwrap()).sum();
+    let total = run["total_wall_s"].as_f64().unwrap();
+    assert!(stages.iter().all(|s| s["wall_s"].as_f64().unwrap() > 0.0), "{run}");
+    assert!(stage_sum <= total && total < stage_sum + 5.0, "{run}");
+    assert!(run["machine"]["threads"].as_u64().unwrap() >= 1, "{run}");
+    assert!(!run["machine"]["cpu"].as_str().unwrap().is_empty(), "{run}");
+    assert_eq!(run["configuration"]["loop_frames"], 20, "{run}");
+    assert!(
+        report.contains("| **total** |"),
+        "the report gives the run's total time"
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("stage 6/6: lantern design done in "), "{stderr}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

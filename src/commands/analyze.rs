@@ -16,7 +16,7 @@ use crate::cli_error::CliError;
 use crate::commands::nn::load_optional_network;
 use crate::commands::recon::GsArgs;
 use crate::model_card::ModelCard;
-use crate::plot::{LineAxes, Series, line_panels, line_plot};
+use crate::plot::{LineAxes, PanelStyle, Series, line_panels, line_plot};
 use lantern_model::zernike::noll_name;
 
 #[derive(Subcommand)]
@@ -297,6 +297,7 @@ pub fn linearity(
                 &format!("Linearity, {} reconstructor", method.name()),
                 &panels,
                 3,
+                PanelStyle::HighlightFirst,
             )?;
         }
         Ok(())

@@ -24,7 +24,7 @@ use crate::commands::analyze::{Methods, with_reconstructors};
 use crate::commands::model::build_ideal;
 use crate::commands::nn::load_optional_network;
 use crate::commands::recon::GsArgs;
-use crate::plot::{LineAxes, Series, line_panels, line_plot};
+use crate::plot::{LineAxes, PanelStyle, Series, line_panels, line_plot};
 use crate::progress::progress_bar;
 
 /// Every configuration the loop knows, in the order it reports them.
@@ -255,18 +255,25 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
         .iter()
         .zip(&titles)
         .map(|(&d, title)| {
+            // One series per configuration, in the order of the eventual-Strehl plot, so that a
+            // configuration keeps its colour in both.
             let series = configs
                 .iter()
-                .filter_map(|c| study.runs.iter().find(|r| &r.config == c && r.d_over_r0 == d))
-                .map(|r| Series {
-                    name: r.config.clone(),
-                    points: r
-                        .run
-                        .strehl
+                .map(|c| Series {
+                    name: c.clone(),
+                    points: study
+                        .runs
                         .iter()
-                        .enumerate()
-                        .map(|(i, &s)| (i as f64 * dt_s, s))
-                        .collect(),
+                        .find(|r| &r.config == c && r.d_over_r0 == d)
+                        .map(|r| {
+                            r.run
+                                .strehl
+                                .iter()
+                                .enumerate()
+                                .map(|(i, &s)| (i as f64 * dt_s, s))
+                                .collect()
+                        })
+                        .unwrap_or_default(),
                 })
                 .collect();
             (
@@ -285,6 +292,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
         "Strehl at the lantern's entrance",
         &panels,
         2,
+        PanelStyle::Legend,
     )?;
     let series: Vec<Series> = configs
         .iter()

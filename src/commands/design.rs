@@ -1,4 +1,4 @@
-//! `lantern design optimize | evaluate | sweep | merge`: lantern design search on the figures of
+//! `lantern design optimize | evaluate | sweep | merge | levels`: lantern design search on the figures of
 //! merit of `lantern-design`, with its report, plots and batch shards.
 
 use std::path::{Path, PathBuf};
@@ -32,6 +32,9 @@ pub enum DesignCommand {
     Sweep(SweepArgs),
     /// Join the shards of a sweep into sweep.csv and report its best design.
     Merge(MergeArgs),
+    /// Score the same designs at the fast and the full level: does the fast level rank their
+    /// Cramer-Rao bounds as the full one does? Writes levels.csv, levels.json, levels.png.
+    Levels(super::design_levels::LevelsArgs),
 }
 
 #[derive(Args)]
@@ -151,11 +154,12 @@ pub fn run(command: &DesignCommand) -> Result<(), CliError> {
         DesignCommand::Evaluate(args) => evaluate(args),
         DesignCommand::Sweep(args) => sweep(args),
         DesignCommand::Merge(args) => merge(args),
+        DesignCommand::Levels(args) => super::design_levels::levels(args),
     }
 }
 
 /// The port cache: `--cache-dir`, else the default one, none with `--no-cache`.
-fn cache_dir(given: &Option<PathBuf>, no_cache: bool) -> Option<PathBuf> {
+pub(crate) fn cache_dir(given: &Option<PathBuf>, no_cache: bool) -> Option<PathBuf> {
     if no_cache {
         None
     } else {
@@ -421,7 +425,7 @@ fn quantum_limit(design: &LanternDesign, pupil_pixels: usize, photons: f64) -> R
     Ok(quantum_limit_rad(&model, photons))
 }
 
-fn write_text(path: &Path, text: &str) -> Result<(), CliError> {
+pub(crate) fn write_text(path: &Path, text: &str) -> Result<(), CliError> {
     std::fs::write(path, text).map_err(|e| CliError::io(path, e))
 }
 

@@ -6,6 +6,7 @@ pub mod bpm;
 pub mod calib;
 pub mod closed_loop;
 pub mod design;
+pub mod design_levels;
 pub mod model;
 pub mod nn;
 pub mod ports;

@@ -7,12 +7,15 @@ mod design_stage;
 mod lantern_stage;
 mod loop_stage;
 mod reconstruction_stage;
+mod run_record;
 
 use std::path::PathBuf;
+use std::time::Instant;
 
 use lantern_model::bpm::BpmSettings;
 
 use crate::cli_error::CliError;
+use run_record::RunRecord;
 
 /// What every stage sees.
 pub struct Context {
@@ -72,17 +75,26 @@ const STAGES: &[(&str, Stage)] = &[
 pub fn run(ctx: Context) -> Result<(), CliError> {
     let (out, seed) = (ctx.out.as_path(), ctx.seed);
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
+    let start = Instant::now();
     let mut sections = Vec::new();
+    let mut stages = Vec::new();
     for (i, (name, stage)) in STAGES.iter().enumerate() {
         eprintln!("stage {}/{}: {name}", i + 1, STAGES.len());
+        let begun = Instant::now();
         sections.push(stage(&ctx)?);
+        let wall_s = begun.elapsed().as_secs_f64();
+        eprintln!("stage {}/{}: {name} done in {wall_s:.1} s", i + 1, STAGES.len());
+        stages.push((*name, wall_s));
     }
+    let run = RunRecord::new(&ctx, stages, start.elapsed().as_secs_f64());
     let mut report = format!(
         "# lantern: the paper reproduced\n\nSengupta et al. 2024, *Photonic lantern wavefront reconstruction in a multi-wavefront \
-         sensor single-conjugate adaptive optics system*, on its defaults.\nMade by `lantern paper --out {} --seed {seed}`.\n",
-        out.display()
+         sensor single-conjugate adaptive optics system*, on its defaults.\nMade by `lantern paper --out {} --seed {seed}`.\n\n{}",
+        out.display(),
+        run.markdown()
     );
     let mut summary = serde_json::Map::new();
+    summary.insert("run".into(), run.json());
     for s in &sections {
         report += &format!("\n## {}\n\n{}\n", s.title, s.markdown);
         summary.insert(s.title.clone(), s.summary.clone());
@@ -92,6 +104,6 @@ pub fn run(ctx: Context) -> Result<(), CliError> {
     let summary_path = ctx.file("summary.json");
     let text = serde_json::to_string_pretty(&serde_json::Value::Object(summary)).expect("the summary serialises");
     std::fs::write(&summary_path, text).map_err(|e| CliError::io(&summary_path, e))?;
-    println!("wrote {}", report_path.display());
+    println!("wrote {} ({:.0} s)", report_path.display(), run.total_wall_s);
     Ok(())
 }

@@ -91,15 +91,18 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             figures += &format!("![{label} linearity, {title}](linearity_{label}/linearity_{method}.png)\n\n");
         }
     }
+    let gs = GsArgs::default().settings();
     let markdown = format!(
         "{} random mixtures of the 9 modes, noise free. `linear`: push-pull interaction matrix \
          (0.01 rad), SVD pseudo-inverse; `nn`: the paper's network (N -> 2000 -> 100 -> 9, ReLU, Adam) \
-         trained on frames of the same draw and tested on a quarter as many others (the paper: 48,000 and 12,000); `gs`: Gerchberg-Saxton on the collapsed model from flat, Anderson-accelerated to the plain iteration's fixed point (a step below 1e-10 rad, at most 100 iterations); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
+         trained on frames of the same draw and tested on a quarter as many others (the paper: 48,000 and 12,000); `gs`: Gerchberg-Saxton on the collapsed model, started from the linear estimate, Anderson-accelerated          to the plain iteration's fixed point (a step below {:e} rad, at most {} iterations); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
          network's estimate and {} seeded extra starts (tried while the misfit is not yet zero), the best misfit kept.\n\n{rows}\nThe network on its own test set (the paper measured an RMSE of \
          9.19e-2 rad):\n\n{rows_nn}\n{figures}\
          Tables: `mixed_ideal.csv`, `mixed_bpm.csv` (residual RMS per bin of input RMS); linearity sweeps \
          (each mode alone from -1 to 1 rad; bold: the injected mode) in `linearity_ideal/`, `linearity_BPM/`.\n",
         ctx.recon_samples,
+        gs.tolerance_rad,
+        gs.max_iterations,
         GradientSettings::default().extra_starts
     );
     Ok(Section {

@@ -1,0 +1,199 @@
+//! `lantern design levels`: whether the study's fast level can steer its search. The same designs
+//! (the paper's, the config's Latin hypercube, the best of an earlier search's log) are scored at
+//! the fast and the full level; the fast level steers well when it ranks their Cramer-Rao bounds as
+//! the full one does (Spearman's rho) and couples the same light (throughput).
+
+use std::path::{Path, PathBuf};
+
+use clap::Args;
+use lantern_design::evaluation_log::read_csv;
+use lantern_design::{DesignConfig, DesignStudy, FiguresOfMerit, latin_hypercube, spearman};
+use serde_json::json;
+
+use super::design::{cache_dir, write_text};
+use crate::cli_error::CliError;
+use crate::plot::{LineAxes, Series, line_plot};
+use crate::progress::progress_bar;
+
+/// Spearman's rho of the two levels' bounds that a fast level must reach to steer the search.
+pub const MIN_RANK_CORRELATION: f64 = 0.9;
+/// The largest difference of flat throughput the two levels may show on one design.
+pub const MAX_THROUGHPUT_DIFFERENCE: f64 = 0.01;
+
+#[derive(Args)]
+pub struct LevelsArgs {
+    /// Design study (TOML), e.g. examples/design-19port.toml.
+    #[arg(long)]
+    pub config: PathBuf,
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Designs drawn from the config's Latin hypercube (its `[sweep] seed`).
+    #[arg(long, default_value_t = 16)]
+    pub samples: usize,
+    /// An earlier search's evaluations.csv, whose --best lowest objectives are added.
+    #[arg(long)]
+    pub search_log: Option<PathBuf>,
+    #[arg(long, default_value_t = 5)]
+    pub best: usize,
+    /// Cache of beam-propagated ports (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
+    #[arg(long)]
+    pub cache_dir: Option<PathBuf>,
+    #[arg(long)]
+    pub no_cache: bool,
+}
+
+/// One design at both levels.
+struct Scored {
+    source: String,
+    values: Vec<f64>,
+    fast: Result<FiguresOfMerit, String>,
+    full: Result<FiguresOfMerit, String>,
+}
+
+pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
+    let config = DesignConfig::load(&args.config)?;
+    let origin = args.config.display().to_string();
+    let study = DesignStudy {
+        space: config.space(&origin)?,
+        merit: config.merit,
+        weights: config.objective,
+        pupil_pixels: config.pupil_pixels,
+        reference_throughput: 0.0,
+    };
+    let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();
+    let mut points = vec![("paper".to_string(), study.space.base_coordinates())];
+    let drawn = latin_hypercube(args.samples, study.space.dimension(), config.sweep.seed);
+    points.extend(drawn.into_iter().enumerate().map(|(i, u)| (format!("sweep {i}"), u)));
+    if let Some(path) = &args.search_log {
+        let mut rows: Vec<_> = read_csv(path, &names)?
+            .into_iter()
+            .filter(|e| e.status == "ok" && e.objective.is_finite())
+            .collect();
+        rows.sort_by(|a, b| a.objective.total_cmp(&b.objective));
+        rows.dedup_by(|a, b| a.u == b.u);
+        points.extend(
+            rows.into_iter()
+                .take(args.best)
+                .map(|e| (format!("search {}", e.index), e.u)),
+        );
+    }
+    std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
+    let cache = cache_dir(&args.cache_dir, args.no_cache);
+    let bar = progress_bar("design levels", 2 * points.len() as u64);
+    let scored: Vec<Scored> = points
+        .into_iter()
+        .map(|(source, u)| {
+            let design = study.space.design(&u);
+            let at = |fidelity| {
+                let f = study.figures(&design, fidelity, cache.as_deref(), &|| {});
+                bar.inc(1);
+                f.map_err(|e| e.to_string())
+            };
+            let fast = at(&config.fidelity.fast);
+            let full = at(&config.fidelity.full);
+            Scored {
+                source,
+                values: study.space.values(&u),
+                fast,
+                full,
+            }
+        })
+        .collect();
+    bar.finish_and_clear();
+    write_table(&args.out.join("levels.csv"), &names, &scored)?;
+    let both: Vec<(&Scored, FiguresOfMerit, FiguresOfMerit)> = scored
+        .iter()
+        .filter_map(|s| Some((s, *s.fast.as_ref().ok()?, *s.full.as_ref().ok()?)))
+        .collect();
+    let failed = scored.len() - both.len();
+    let fast_crb: Vec<f64> = both.iter().map(|(_, f, _)| f.crb_rad).collect();
+    let full_crb: Vec<f64> = both.iter().map(|(_, _, f)| f.crb_rad).collect();
+    let rho = spearman(&fast_crb, &full_crb)?;
+    let (worst_throughput, worst_source) = both
+        .iter()
+        .map(|(s, fast, full)| ((fast.throughput - full.throughput).abs(), s.source.as_str()))
+        .fold((0.0, ""), |a, b| if b.0 > a.0 { b } else { a });
+    let steers = rho >= MIN_RANK_CORRELATION && worst_throughput <= MAX_THROUGHPUT_DIFFERENCE;
+    plot_ranking(&args.out.join("levels.png"), &both)?;
+    let summary = json!({
+        "config": args.config,
+        "fast": config.fidelity.fast.describe(),
+        "full": config.fidelity.full.describe(),
+        "designs": both.len(),
+        "failed_at_a_level": failed,
+        "crb_rank_correlation": rho,
+        "worst_throughput_difference": worst_throughput,
+        "worst_throughput_design": worst_source,
+        "min_rank_correlation": MIN_RANK_CORRELATION,
+        "max_throughput_difference": MAX_THROUGHPUT_DIFFERENCE,
+        "fast_level_steers": steers,
+    });
+    let json_path = args.out.join("levels.json");
+    write_text(&json_path, &serde_json::to_string_pretty(&summary).expect("serialises"))?;
+    println!(
+        "{} designs at both levels ({failed} failed at one): CRB rank correlation {rho:.3} (needs >= {MIN_RANK_CORRELATION}), \
+         worst throughput difference {worst_throughput:.4} ({worst_source}; needs <= {MAX_THROUGHPUT_DIFFERENCE}): \
+         the fast level {} the search",
+        both.len(),
+        if steers { "can steer" } else { "cannot steer" }
+    );
+    println!("wrote {}, levels.csv and levels.png", json_path.display());
+    Ok(())
+}
+
+fn write_table(path: &Path, names: &[String], scored: &[Scored]) -> Result<(), CliError> {
+    let cell = |f: &Result<FiguresOfMerit, String>| match f {
+        Ok(f) => format!("{},{}", f.crb_rad, f.throughput),
+        Err(_) => ",".to_string(),
+    };
+    let status = |s: &Scored| match (&s.fast, &s.full) {
+        (Ok(_), Ok(_)) => "ok".to_string(),
+        (Err(e), _) => format!("fast: {e}").replace(',', ";"),
+        (_, Err(e)) => format!("full: {e}").replace(',', ";"),
+    };
+    let mut text = format!(
+        "source,{},fast_crb_rad,fast_throughput,full_crb_rad,full_throughput,status\n",
+        names.join(",")
+    );
+    for s in scored {
+        let values: Vec<String> = s.values.iter().map(|v| v.to_string()).collect();
+        text += &format!(
+            "{},{},{},{},{}\n",
+            s.source,
+            values.join(","),
+            cell(&s.fast),
+            cell(&s.full),
+            status(s)
+        );
+    }
+    write_text(path, &text)
+}
+
+/// Both levels' bounds with the designs in the full level's order: where the fast curve is not
+/// monotone, the fast level ranks those designs the other way.
+fn plot_ranking(path: &Path, both: &[(&Scored, FiguresOfMerit, FiguresOfMerit)]) -> Result<(), CliError> {
+    let mut order: Vec<usize> = (0..both.len()).collect();
+    order.sort_by(|&a, &b| both[a].2.crb_rad.total_cmp(&both[b].2.crb_rad));
+    let series = |name: &str, pick: &dyn Fn(usize) -> f64| Series {
+        name: name.into(),
+        points: order
+            .iter()
+            .enumerate()
+            .map(|(r, &i)| ((r + 1) as f64, pick(i)))
+            .collect(),
+    };
+    let axes = LineAxes {
+        title: "Cramer-Rao bound of each design at both levels",
+        x_label: "design, in order of the full level's bound",
+        y_label: "CRB (rad RMS)",
+        log_y: true,
+    };
+    line_plot(
+        path,
+        &axes,
+        &[
+            series("full level", &|i| both[i].2.crb_rad),
+            series("fast level", &|i| both[i].1.crb_rad),
+        ],
+    )
+}
