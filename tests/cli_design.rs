@@ -226,3 +226,81 @@ fn evaluate_reads_the_design_file_whole() {
     assert_eq!(overridden["sensed_nolls"], serde_json::json!([2, 3, 4, 5]));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `design levels`: the paper's design, the sweep's and the search log's best at both levels; the
+/// rank correlation it reports is the one levels.csv's bounds give (Spearman's formula, no ties),
+/// and a fast level identical to the full one ranks exactly as it does.
+#[test]
+fn levels_rank_the_same_designs_at_both_levels() {
+    let dir = scratch("design-levels");
+    let config = dir.join("study.toml");
+    std::fs::write(&config, STUDY).unwrap();
+    let search = dir.join("search");
+    let args = [
+        "design",
+        "optimize",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        search.to_str().unwrap(),
+        "--skip-full",
+    ];
+    assert!(lantern(&args).status.success());
+    let levels = |config: &std::path::Path, out: &str| {
+        let out = dir.join(out);
+        let run = lantern(&[
+            "design",
+            "levels",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--samples",
+            "6",
+            "--search-log",
+            search.join("evaluations.csv").to_str().unwrap(),
+            "--best",
+            "2",
+        ]);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        (
+            json(&out.join("levels.json")),
+            std::fs::read_to_string(out.join("levels.csv")).unwrap(),
+        )
+    };
+    let (summary, csv) = levels(&config, "levels");
+    let rows: Vec<Vec<&str>> = csv.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 1 + 6 + 2, "{csv}");
+    assert_eq!(rows[0][0], "paper");
+    assert!(
+        rows[7][0].starts_with("search ") && rows[8][0].starts_with("search "),
+        "{csv}"
+    );
+    // A design the mode solver refuses at either level is listed with its reason, not ranked.
+    let rows: Vec<Vec<&str>> = rows.into_iter().filter(|r| r[7] == "ok").collect();
+    assert_eq!(rows.len() as u64 + summary["failed_at_a_level"].as_u64().unwrap(), 9);
+    assert_eq!(rows.len() as u64, summary["designs"].as_u64().unwrap());
+    // Columns: source, 2 parameters, fast CRB, fast T, full CRB, full T, status.
+    let column = |k: usize| -> Vec<f64> { rows.iter().map(|r| r[k].parse().unwrap()).collect() };
+    let rank = |v: &[f64]| -> Vec<f64> { v.iter().map(|x| v.iter().filter(|y| *y < x).count() as f64).collect() };
+    let (fast, full) = (rank(&column(3)), rank(&column(5)));
+    let n = rows.len() as f64;
+    let d2: f64 = fast.iter().zip(&full).map(|(a, b)| (a - b) * (a - b)).sum();
+    let rho = 1.0 - 6.0 * d2 / (n * (n * n - 1.0));
+    let reported = summary["crb_rank_correlation"].as_f64().unwrap();
+    assert!((reported - rho).abs() < 1e-12, "{reported} vs {rho}");
+    let worst = rows
+        .iter()
+        .map(|r| (r[4].parse::<f64>().unwrap() - r[6].parse::<f64>().unwrap()).abs())
+        .fold(0.0, f64::max);
+    assert!((summary["worst_throughput_difference"].as_f64().unwrap() - worst).abs() < 1e-15);
+    assert!(std::fs::metadata(dir.join("levels/levels.png")).unwrap().len() > 1000);
+    // The full level made the fast one: perfect agreement.
+    let same = dir.join("same.toml");
+    std::fs::write(&same, STUDY.replace("unitary_seed = 2", "unitary_seed = 1")).unwrap();
+    let (summary, _) = levels(&same, "same");
+    assert_eq!(summary["crb_rank_correlation"], 1.0);
+    assert_eq!(summary["worst_throughput_difference"], 0.0);
+    assert_eq!(summary["fast_level_steers"], true);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

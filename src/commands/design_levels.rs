@@ -71,11 +71,14 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
             .collect();
         rows.sort_by(|a, b| a.objective.total_cmp(&b.objective));
         rows.dedup_by(|a, b| a.u == b.u);
-        points.extend(
-            rows.into_iter()
-                .take(args.best)
-                .map(|e| (format!("search {}", e.index), e.u)),
-        );
+        // The search's best designs not already among the points (its start is the paper's).
+        let best: Vec<_> = rows
+            .into_iter()
+            .filter(|e| points.iter().all(|(_, u)| *u != e.u))
+            .take(args.best)
+            .map(|e| (format!("search {}", e.index), e.u))
+            .collect();
+        points.extend(best);
     }
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
     let cache = cache_dir(&args.cache_dir, args.no_cache);
