@@ -273,9 +273,10 @@ fn levels_rank_the_same_designs_at_both_levels() {
     assert_eq!(rows.len(), 1 + 6 + 2, "{csv}");
     assert_eq!(rows[0][0], "paper");
     assert!(
-        rows[7][0].starts_with("search ") && rows[8][0].starts_with("search "),
+        rows[1][0].starts_with("search ") && rows[2][0].starts_with("search "),
         "{csv}"
     );
+    assert!(rows[3][0].starts_with("sweep "), "{csv}");
     // A design the mode solver refuses at either level is listed with its reason, not ranked.
     let rows: Vec<Vec<&str>> = rows.into_iter().filter(|r| r[7] == "ok").collect();
     assert_eq!(rows.len() as u64 + summary["failed_at_a_level"].as_u64().unwrap(), 9);

@@ -61,9 +61,9 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
         reference_throughput: 0.0,
     };
     let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();
+    // The paper's design, the search's best, then the sweep: a run stopped early has the hardest
+    // designs to rank (the best, close together) already in levels.csv.
     let mut points = vec![("paper".to_string(), study.space.base_coordinates())];
-    let drawn = latin_hypercube(args.samples, study.space.dimension(), config.sweep.seed);
-    points.extend(drawn.into_iter().enumerate().map(|(i, u)| (format!("sweep {i}"), u)));
     if let Some(path) = &args.search_log {
         let mut rows: Vec<_> = read_csv(path, &names)?
             .into_iter()
@@ -71,39 +71,47 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
             .collect();
         rows.sort_by(|a, b| a.objective.total_cmp(&b.objective));
         rows.dedup_by(|a, b| a.u == b.u);
-        // The search's best designs not already among the points (its start is the paper's).
+        // Not the paper's design again (a search starts there).
         let best: Vec<_> = rows
             .into_iter()
-            .filter(|e| points.iter().all(|(_, u)| *u != e.u))
+            .filter(|e| e.u != points[0].1)
             .take(args.best)
             .map(|e| (format!("search {}", e.index), e.u))
             .collect();
         points.extend(best);
     }
+    let drawn = latin_hypercube(args.samples, study.space.dimension(), config.sweep.seed);
+    points.extend(drawn.into_iter().enumerate().map(|(i, u)| (format!("sweep {i}"), u)));
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
     let cache = cache_dir(&args.cache_dir, args.no_cache);
+    let table_path = args.out.join("levels.csv");
+    let mut table = String::from("source,")
+        + &names.join(",")
+        + ",fast_crb_rad,fast_throughput,full_crb_rad,full_throughput,status\n";
+    write_text(&table_path, &table)?;
     let bar = progress_bar("design levels", 2 * points.len() as u64);
-    let scored: Vec<Scored> = points
-        .into_iter()
-        .map(|(source, u)| {
-            let design = study.space.design(&u);
-            let at = |fidelity| {
-                let f = study.figures(&design, fidelity, cache.as_deref(), &|| {});
-                bar.inc(1);
-                f.map_err(|e| e.to_string())
-            };
-            let fast = at(&config.fidelity.fast);
-            let full = at(&config.fidelity.full);
-            Scored {
-                source,
-                values: study.space.values(&u),
-                fast,
-                full,
-            }
-        })
-        .collect();
+    let mut scored = Vec::with_capacity(points.len());
+    for (source, u) in points {
+        let design = study.space.design(&u);
+        let at = |fidelity| {
+            let f = study.figures(&design, fidelity, cache.as_deref(), &|| {});
+            bar.inc(1);
+            f.map_err(|e| e.to_string())
+        };
+        let fast = at(&config.fidelity.fast);
+        let full = at(&config.fidelity.full);
+        let s = Scored {
+            source,
+            values: study.space.values(&u),
+            fast,
+            full,
+        };
+        // Row by row, so that a long run shows (and keeps) what it has measured.
+        table += &table_row(&s);
+        write_text(&table_path, &table)?;
+        scored.push(s);
+    }
     bar.finish_and_clear();
-    write_table(&args.out.join("levels.csv"), &names, &scored)?;
     let both: Vec<(&Scored, FiguresOfMerit, FiguresOfMerit)> = scored
         .iter()
         .filter_map(|s| Some((s, *s.fast.as_ref().ok()?, *s.full.as_ref().ok()?)))
@@ -144,32 +152,26 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
     Ok(())
 }
 
-fn write_table(path: &Path, names: &[String], scored: &[Scored]) -> Result<(), CliError> {
+/// One design's line of levels.csv: its source, parameters, both levels' bound and throughput
+/// (empty where a level failed) and the status.
+fn table_row(s: &Scored) -> String {
     let cell = |f: &Result<FiguresOfMerit, String>| match f {
         Ok(f) => format!("{},{}", f.crb_rad, f.throughput),
         Err(_) => ",".to_string(),
     };
-    let status = |s: &Scored| match (&s.fast, &s.full) {
+    let status = match (&s.fast, &s.full) {
         (Ok(_), Ok(_)) => "ok".to_string(),
         (Err(e), _) => format!("fast: {e}").replace(',', ";"),
         (_, Err(e)) => format!("full: {e}").replace(',', ";"),
     };
-    let mut text = format!(
-        "source,{},fast_crb_rad,fast_throughput,full_crb_rad,full_throughput,status\n",
-        names.join(",")
-    );
-    for s in scored {
-        let values: Vec<String> = s.values.iter().map(|v| v.to_string()).collect();
-        text += &format!(
-            "{},{},{},{},{}\n",
-            s.source,
-            values.join(","),
-            cell(&s.fast),
-            cell(&s.full),
-            status(s)
-        );
-    }
-    write_text(path, &text)
+    let values: Vec<String> = s.values.iter().map(|v| v.to_string()).collect();
+    format!(
+        "{},{},{},{},{status}\n",
+        s.source,
+        values.join(","),
+        cell(&s.fast),
+        cell(&s.full)
+    )
 }
 
 /// Both levels' bounds with the designs in the full level's order: where the fast curve is not
