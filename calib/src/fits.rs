@@ -86,7 +86,7 @@ pub fn read_fits(path: &Path) -> Result<FitsImage> {
     }
     let bzero = number("BZERO")?.unwrap_or(0.0);
     let bscale = number("BSCALE")?.unwrap_or(1.0);
-    let width = match bitpix {
+    let width: usize = match bitpix {
         8 => 1,
         16 => 2,
         32 | -32 => 4,
@@ -98,19 +98,16 @@ pub fn read_fits(path: &Path) -> Result<FitsImage> {
             ));
         }
     };
-    let count: usize = shape.iter().product();
     let start = (end * CARD / BLOCK + 1) * BLOCK;
-    let stop = start + count * width;
-    if bytes.len() < stop {
-        return Err(fits_error(
-            path,
-            format!(
-                "the data array {shape:?} needs {} bytes, the file holds {}",
-                stop - start,
-                bytes.len().saturating_sub(start)
-            ),
-        ));
-    }
+    let held = bytes.len().saturating_sub(start);
+    let needed = shape.iter().try_fold(width, |n, &s| n.checked_mul(s));
+    let Some(stop) = needed.filter(|&n| n <= held).map(|n| start + n) else {
+        let message = match needed {
+            Some(n) => format!("the data array {shape:?} needs {n} bytes, the file holds {held}"),
+            None => format!("the data array {shape:?} is larger than memory can address"),
+        };
+        return Err(fits_error(path, message));
+    };
     let data = bytes[start..stop]
         .chunks_exact(width)
         .map(|b| {
@@ -194,6 +191,11 @@ mod tests {
         assert!(read_fits(&path).unwrap_err().to_string().contains("BITPIX = 64"));
         write(&path, &cards(-64, &[]), &[]);
         assert!(read_fits(&path).unwrap_err().to_string().contains("needs 96 bytes"));
+        let mut huge = cards(-64, &[]);
+        huge[4] = format!("{:<8}= {:>20}", "NAXIS2", 1u64 << 62);
+        write(&path, &huge, &[0; 96]);
+        let err = read_fits(&path).unwrap_err().to_string();
+        assert!(err.contains("larger than memory can address"), "{err}");
         std::fs::write(&path, b"hello").unwrap();
         assert!(read_fits(&path).unwrap_err().to_string().contains("END"));
     }

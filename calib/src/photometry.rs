@@ -48,6 +48,16 @@ impl Frames {
                 format!("frames have shape {shape:?}, expected [Q, H, W]"),
             ));
         }
+        let count = shape.iter().try_fold(1usize, |n, &s| n.checked_mul(s));
+        if count != Some(data.len()) {
+            return Err(photometry_error(
+                origin,
+                format!(
+                    "frames of shape {shape:?} hold {} values, expected Q x H x W",
+                    data.len()
+                ),
+            ));
+        }
         if let Some(i) = data.iter().position(|v| !v.is_finite()) {
             return Err(photometry_error(
                 origin,
@@ -258,5 +268,14 @@ mod tests {
             }
         }
         assert!(find_ports("test", &frames, 5, apertures).is_err());
+    }
+
+    #[test]
+    fn frames_whose_data_is_not_q_h_w_are_refused() {
+        for shape in [[2, 3, 4], [1 << 62, 4, 4]] {
+            let err = Frames::new("cube.fits", &shape, vec![0.0; 12]).unwrap_err().to_string();
+            assert!(err.contains("cube.fits") && err.contains("hold 12 values"), "{err}");
+        }
+        assert!(Frames::new("cube.fits", &[1, 3, 4], vec![0.0; 12]).is_ok());
     }
 }

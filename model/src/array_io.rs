@@ -117,6 +117,14 @@ fn read_npy_file<T: Element, R: Read>(npy: NpyFile<R>, path: &Path, array: &str)
         });
     }
     let shape: Vec<usize> = npy.shape().iter().map(|&s| s as usize).collect();
+    if element_count::<T>(npy.shape()).is_none() {
+        return Err(ModelError::Shape {
+            origin: path.display().to_string(),
+            array: array.into(),
+            found: shape,
+            expected: "dimensions whose product fits in memory".into(),
+        });
+    }
     let order = npy.order();
     let data: Vec<T> = npy.into_vec().map_err(|e| io_error(path, e))?;
     let data = if order == Order::Fortran && shape.len() > 1 {
@@ -125,6 +133,15 @@ fn read_npy_file<T: Element, R: Read>(npy: NpyFile<R>, path: &Path, array: &str)
         data
     };
     Ok(Array { shape, data })
+}
+
+/// The number of elements of an array of `shape`, `None` when its bytes would not fit in memory.
+fn element_count<T>(shape: &[u64]) -> Option<usize> {
+    let count = shape
+        .iter()
+        .try_fold(1usize, |n, &s| n.checked_mul(usize::try_from(s).ok()?))?;
+    let bytes = count.checked_mul(std::mem::size_of::<T>())?;
+    (bytes <= isize::MAX as usize).then_some(count)
 }
 
 /// Reorders a Fortran-order (column-major) buffer into C order.
@@ -275,6 +292,36 @@ mod tests {
         // A 2 x 3 array [[0, 1, 2], [3, 4, 5]] stored column-major is 0 3 1 4 2 5.
         let f = [0, 3, 1, 4, 2, 5];
         assert_eq!(fortran_to_c(&f, &[2, 3]), vec![0, 1, 2, 3, 4, 5]);
+    }
+
+    /// A version 1.0 `.npy` file with header `dict` and the raw `data` after it.
+    fn npy_bytes(dict: &str, data: &[u8]) -> Vec<u8> {
+        let mut header = format!("{dict}\n");
+        while (10 + header.len()) % 64 != 0 {
+            header.insert(header.len() - 1, ' ');
+        }
+        let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+        bytes.extend((header.len() as u16).to_le_bytes());
+        bytes.extend(header.bytes());
+        bytes.extend(data);
+        bytes
+    }
+
+    #[test]
+    fn a_shape_whose_product_overflows_is_refused() {
+        let dir = std::env::temp_dir().join(format!("lantern-io-overflow-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("huge.npy");
+        let dict = "{'descr': '<f8', 'fortran_order': False, 'shape': (4294967296, 4294967296), }";
+        std::fs::write(&p, npy_bytes(dict, &[])).unwrap();
+        let err = read_npy::<f64>(&p, "frames").unwrap_err().to_string();
+        assert!(err.contains("huge.npy") && err.contains("`frames`"), "{err}");
+        assert!(err.contains("fits in memory"), "{err}");
+        // The same header with a product that fits reads the data that follows it.
+        let dict = "{'descr': '<f8', 'fortran_order': False, 'shape': (1, 2), }";
+        std::fs::write(&p, npy_bytes(dict, &[0; 16])).unwrap();
+        assert_eq!(read_npy::<f64>(&p, "frames").unwrap().data, vec![0.0, 0.0]);
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
