@@ -29,17 +29,18 @@ fn frames() -> Vec<f64> {
         .collect()
 }
 
-/// A FITS primary HDU of the given BITPIX header (data written as float64) holding `data` `[2, H, W]`.
-fn write_fits(path: &Path, data: &[f64], bitpix: &str) {
-    let cards = [
+/// A FITS primary HDU of the given BITPIX header (data written as float64) holding `data`
+/// `[frames, H, W]`, a 2-D image (NAXIS = 2) for `frames = None`.
+fn write_fits(path: &Path, data: &[f64], bitpix: &str, frames: Option<usize>) {
+    let mut cards = vec![
         "SIMPLE  =                    T".to_string(),
         format!("BITPIX  = {bitpix:>20}"),
-        "NAXIS   =                    3".into(),
+        format!("NAXIS   = {:>20}", if frames.is_some() { 3 } else { 2 }),
         format!("NAXIS1  = {W:>20}"),
         format!("NAXIS2  = {H:>20}"),
-        "NAXIS3  =                    2".into(),
-        "END".into(),
     ];
+    cards.extend(frames.map(|q| format!("NAXIS3  = {q:>20}")));
+    cards.push("END".into());
     let mut bytes: Vec<u8> = cards.iter().flat_map(|c| format!("{c:<80}").into_bytes()).collect();
     bytes.resize(2880, b' ');
     bytes.extend(data.iter().flat_map(|v| v.to_be_bytes()));
@@ -65,7 +66,7 @@ fn fits_and_npy_frames_give_the_spot_fluxes() {
     let dir = scratch("ports");
     let data = frames();
     let fits = dir.join("frames.fits");
-    write_fits(&fits, &data, "-64");
+    write_fits(&fits, &data, "-64", Some(2));
     let npy = dir.join("frames.npy");
     write_f64(&npy, &[2, H as u64, W as u64], &data);
     for frames in [&fits, &npy] {
@@ -83,6 +84,25 @@ fn fits_and_npy_frames_give_the_spot_fluxes() {
             }
         }
         assert!(dir.join("y_ports.json").exists());
+    }
+}
+
+/// A single 2-D image (FITS NAXIS = 2) is one frame.
+#[test]
+fn a_single_fits_image_is_one_frame() {
+    let dir = scratch("ports-image");
+    let fits = dir.join("image.fits");
+    write_fits(&fits, &frames()[..H * W], "-64", None);
+    let out = dir.join("y.npy");
+    let run = extract(&fits, &out);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("3 ports in 1 frames"));
+    let y: Vec<f64> = NpyFile::new(std::fs::File::open(&out).unwrap())
+        .unwrap()
+        .into_vec()
+        .unwrap();
+    for (k, (_, _, f)) in SPOTS.iter().enumerate() {
+        assert!((y[k] - f).abs() < 0.02 * f, "{} vs {f}", y[k]);
     }
 }
 
@@ -137,14 +157,14 @@ fn malformed_frames_are_refused() {
     let dir = scratch("ports-refuse");
     let out = dir.join("y.npy");
     let fits = dir.join("bad.fits");
-    write_fits(&fits, &frames(), "64");
+    write_fits(&fits, &frames(), "64", Some(2));
     assert_refused(&extract(&fits, &out), &["bad.fits", "BITPIX = 64"]);
     std::fs::write(&fits, b"SIMPLE  = T").unwrap();
     assert_refused(&extract(&fits, &out), &["bad.fits", "END"]);
     let npy = dir.join("flat.npy");
-    write_f64(&npy, &[H as u64, W as u64], &vec![1.0; H * W]);
+    write_f64(&npy, &[H as u64 * W as u64], &vec![1.0; H * W]);
     assert_refused(&extract(&npy, &out), &["flat.npy", "[Q, H, W]"]);
-    write_f64(&npy, &[1, H as u64, W as u64], &vec![1.0; H * W]);
+    write_f64(&npy, &[H as u64, W as u64], &vec![1.0; H * W]);
     assert_refused(&extract(&npy, &out), &["flat.npy", "found 0 ports", "expected 3"]);
     assert!(!out.exists());
 }

@@ -1,5 +1,6 @@
 //! `lantern ports extract`: port intensities float64 [Q, N] from camera frames of the lantern's
-//! output face (`.npy` float64 [Q, H, W] or a FITS cube), by aperture photometry.
+//! output face (`.npy` float64 [Q, H, W] or a FITS cube; a single image [H, W] is one frame), by
+//! aperture photometry.
 
 use std::path::{Path, PathBuf};
 
@@ -14,7 +15,8 @@ use crate::cli_error::CliError;
 pub enum PortsCommand {
     /// Aperture photometry of every port in every frame.
     Extract {
-        /// Frames: .npy float64 [Q, H, W], or a FITS primary HDU (.fits, .fit, .fts) [Q, H, W].
+        /// Frames: .npy float64 [Q, H, W], or a FITS primary HDU (.fits, .fit, .fts) [Q, H, W]; a
+        /// single image [H, W] is one frame.
         #[arg(long)]
         frames: PathBuf,
         /// Output intensities float64 [Q, N]; the port positions go to <stem>_ports.json.
@@ -44,13 +46,16 @@ fn read_frames(path: &Path) -> Result<Frames, CliError> {
         .extension()
         .and_then(|e| e.to_str())
         .is_some_and(|e| ["fits", "fit", "fts"].contains(&e.to_ascii_lowercase().as_str()));
-    let (shape, data) = if is_fits {
+    let (mut shape, data) = if is_fits {
         let image = read_fits(path)?;
         (image.shape, image.data)
     } else {
         let frames: Array<f64> = read_npy(path, "frames")?;
         (frames.shape, frames.data)
     };
+    if shape.len() == 2 {
+        shape.insert(0, 1);
+    }
     Ok(Frames::new(&origin, &shape, data)?)
 }
 
