@@ -111,3 +111,42 @@ fn loop_runs_with_the_command_lines_overrides() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A model whose pupil transmits nothing (its amplitude <= 0 everywhere) is refused in one line
+/// naming the file and the array.
+#[test]
+fn a_model_with_a_dark_pupil_is_refused() {
+    use lantern_model::LanternModel;
+    use lantern_model::model_file::{load_model, save_model};
+
+    let dir = scratch("loop-dark-pupil");
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let model = common::build_model(&dir, 24);
+    let built = load_model(&model).unwrap();
+    let negated: Vec<f64> = built.pupil_amplitude().iter().map(|a| -a).collect();
+    let dark = LanternModel::from_ports(
+        24,
+        negated,
+        built.modes().to_vec(),
+        built.to_ports(),
+        built.wavelength_m(),
+    )
+    .unwrap();
+    let path = dir.join("dark.npz");
+    save_model(&dark, &path).unwrap();
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
+    assert_refused(
+        &lantern(&[
+            "loop",
+            "--config",
+            &s(&config),
+            "--model",
+            &s(&path),
+            "--out",
+            &s(&dir.join("out")),
+        ]),
+        &["dark.npz", "`pupil_amplitude`", "<= 0 everywhere"],
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

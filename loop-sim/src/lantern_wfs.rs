@@ -81,7 +81,7 @@ impl LanternWfs {
             .zip(amplitude)
             .map(|(b, &a)| (b.re - a / peak).abs())
             .sum();
-        if total == 0.0 || difference * peak / total > PUPIL_TOLERANCE {
+        if !(peak > 0.0 && difference * peak / total <= PUPIL_TOLERANCE) {
             return Err(LoopError::Mismatch {
                 origin: origin.into(),
                 message: format!(

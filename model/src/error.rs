@@ -42,6 +42,13 @@ pub enum ModelError {
         array: String,
         index: usize,
     },
+    /// An array whose values cannot describe what it holds (a pupil that transmits nothing, ...).
+    #[error("{origin}: array `{array}` {problem}")]
+    Values {
+        origin: String,
+        array: String,
+        problem: String,
+    },
     /// A scalar parameter is out of its physical range.
     #[error("parameter `{name}` = {value} is out of range: {expected}")]
     Parameter {

@@ -59,5 +59,12 @@ pub fn load_model(path: &Path) -> Result<LanternModel> {
         a.require_finite(&origin, name)?;
     }
     to_ports.require_finite(&origin, "to_ports")?;
+    if !amplitude.data.iter().any(|&a| a > 0.0) {
+        return Err(ModelError::Values {
+            origin,
+            array: "pupil_amplitude".into(),
+            problem: "is <= 0 everywhere, expected a pupil that transmits light".into(),
+        });
+    }
     LanternModel::from_ports(p, amplitude.data, modes.data, to_ports.data, wavelength_m)
 }
