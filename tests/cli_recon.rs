@@ -132,6 +132,13 @@ fn recon_recovers_what_eval_made() {
         ),
         &["wrong.npy", "intensities", "[S, 19]"],
     );
+    for cutoff in ["-0.1", "NaN", "1"] {
+        let mut args = vec!["recon", "--model", model.to_str().unwrap(), "--method", "linear"];
+        args.extend(["--intensities", y.to_str().unwrap(), "--out", plain.to_str().unwrap()]);
+        let flag = format!("--svd-cutoff={cutoff}");
+        args.push(&flag);
+        assert_refused(&lantern(&args), &["singular-value cutoff", cutoff, "[0, 1)"]);
+    }
     let study = dir.join("study");
     let run = lantern(&[
         "analyze",

@@ -53,6 +53,42 @@ pub struct PseudoInverse {
     pub singular_values: Vec<f64>,
 }
 
+impl Regularisation {
+    /// Checks the parameter: a cutoff in `[0, 1)` (below 0 every zero singular value is inverted,
+    /// from 1 none is kept), a Tikhonov term finite and `>= 0`.
+    fn validated(self) -> Result<Self> {
+        let (name, value, ok, expected) = match self {
+            Self::Cutoff { fraction } => (
+                "singular-value cutoff",
+                fraction,
+                (0.0..1.0).contains(&fraction),
+                "a fraction of the largest singular value in [0, 1)",
+            ),
+            Self::Tikhonov { lambda } => (
+                "Tikhonov lambda",
+                lambda,
+                lambda >= 0.0 && lambda.is_finite(),
+                "finite and >= 0",
+            ),
+            Self::RelativeTikhonov { rcond } => (
+                "Tikhonov rcond",
+                rcond,
+                rcond >= 0.0 && rcond.is_finite(),
+                "finite and >= 0",
+            ),
+        };
+        if ok {
+            Ok(self)
+        } else {
+            Err(ModelError::Parameter {
+                name,
+                value,
+                expected: expected.into(),
+            })
+        }
+    }
+}
+
 /// The regularised pseudo-inverse of a real row-major `rows x cols` matrix.
 pub fn regularised_pseudo_inverse(
     a: &[f64],
@@ -60,13 +96,14 @@ pub fn regularised_pseudo_inverse(
     cols: usize,
     regularisation: Regularisation,
 ) -> Result<PseudoInverse> {
+    let regularisation = regularisation.validated()?;
     let svd = MatRef::from_row_major_slice(a, rows, cols)
         .thin_svd()
         .map_err(|e| ModelError::Physics(format!("SVD of a {rows} x {cols} matrix failed: {e:?}")))?;
     let (u, v) = (svd.U(), svd.V());
     let s: Vec<f64> = (0..rows.min(cols)).map(|i| svd.S()[i]).collect();
     let largest = s.iter().copied().fold(0.0, f64::max);
-    let tikhonov = |x: f64, lambda: f64| x / (x * x + lambda * lambda);
+    let tikhonov = |x: f64, lambda: f64| if x > 0.0 { x / (x * x + lambda * lambda) } else { 0.0 };
     let inverse: Vec<f64> = s
         .iter()
         .map(|&x| match regularisation {
@@ -154,6 +191,23 @@ mod tests {
             .map(|s| s * s / (s * s + lambda * lambda))
             .sum();
         assert!((trace - want).abs() < 1e-12, "{trace} vs {want}");
+    }
+
+    #[test]
+    fn a_meaningless_regularisation_is_refused_and_a_zero_singular_value_is_not_inverted() {
+        let a = [1.0, 0.0, 0.0, 0.0];
+        for fraction in [-1e-3, 1.0, f64::NAN] {
+            let err = regularised_pseudo_inverse(&a, 2, 2, Regularisation::Cutoff { fraction }).unwrap_err();
+            assert!(err.to_string().contains("singular-value cutoff"), "{err}");
+        }
+        for regularisation in [
+            Regularisation::Tikhonov { lambda: -1.0 },
+            Regularisation::RelativeTikhonov { rcond: f64::INFINITY },
+        ] {
+            assert!(regularised_pseudo_inverse(&a, 2, 2, regularisation).is_err());
+        }
+        let plain = regularised_pseudo_inverse(&a, 2, 2, Regularisation::Tikhonov { lambda: 0.0 }).unwrap();
+        assert_eq!(plain.matrix, vec![1.0, 0.0, 0.0, 0.0]);
     }
 
     #[test]
