@@ -197,6 +197,22 @@ fn bad_input_is_refused_in_one_line() {
         &lantern(&["design", "evaluate", "--geometry", geometry, "--fidelity", "medium"]),
         &["--fidelity medium"],
     );
+    let empty = dir.join("empty.toml");
+    std::fs::write(&empty, STUDY.replace("samples = 5", "samples = 0")).unwrap();
+    let e = empty.to_str().unwrap();
+    assert_refused(
+        &lantern(&[
+            "design",
+            "merge",
+            "--config",
+            e,
+            "--out",
+            dir.to_str().unwrap(),
+            "--shards",
+            "1",
+        ]),
+        &["empty.toml", "[sweep] samples must be at least 1"],
+    );
     let out = lantern(&["design", "sweep", "--config", "x.toml", "--out", "y", "--shard", "2/2"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("0 <= i < n"));

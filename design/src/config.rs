@@ -121,7 +121,19 @@ impl DesignConfig {
         if config.pupil_pixels < 8 {
             return Err(DesignError::config(origin, "pupil_pixels must be at least 8"));
         }
+        if config.sweep.samples == 0 {
+            return Err(DesignError::config(origin, "[sweep] samples must be at least 1"));
+        }
         config.merit.validated()?;
+        if config.merit.range_samples == 0 && config.objective.range != 0.0 {
+            return Err(DesignError::config(
+                origin,
+                format!(
+                    "[merit] range_samples = 0 computes no range figure, but [objective] range = {} weighs it: set range_samples > 0 or range = 0",
+                    config.objective.range
+                ),
+            ));
+        }
         config.design.check_modes()?;
         Ok(config)
     }

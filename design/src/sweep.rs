@@ -75,8 +75,13 @@ pub fn latin_hypercube(samples: usize, k: usize, seed: u64) -> Vec<Vec<f64>> {
 }
 
 /// Joins the `count` shard files of a sweep of `total` points in `dir`, checking that every
-/// shard is there and every point appears once; rows in point order.
+/// shard is there and every point appears once; rows in point order (at least one: a sweep of
+/// no points is refused).
 pub fn merge_shards(dir: &Path, count: usize, total: usize, names: &[String]) -> Result<Vec<Evaluation>> {
+    let origin = dir.display().to_string();
+    if total == 0 {
+        return Err(DesignError::config(&origin, "a sweep of 0 points has nothing to merge"));
+    }
     let mut rows = Vec::with_capacity(total);
     for index in 0..count {
         let path = Shard { index, count }.file(dir);
@@ -89,7 +94,6 @@ pub fn merge_shards(dir: &Path, count: usize, total: usize, names: &[String]) ->
         rows.extend(read_csv(&path, names)?);
     }
     rows.sort_by_key(|e| e.index);
-    let origin = dir.display().to_string();
     for (expected, e) in rows.iter().enumerate() {
         if e.index != expected {
             let what = if e.index < expected { "twice" } else { "missing" };

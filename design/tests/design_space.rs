@@ -123,6 +123,17 @@ fn the_shipped_study_parses_and_bad_configs_name_their_line() {
     let err =
         DesignConfig::from_toml("[[free]]\nparameter = \"radius\"\nmin = 1.0\nmax = 2.0\n", "bad.toml").unwrap_err();
     assert!(err.to_string().contains("unknown parameter"), "{err}");
+    let err = DesignConfig::from_toml("[sweep]\nsamples = 0\n", "bad.toml").unwrap_err();
+    assert!(
+        err.to_string().contains("bad.toml: [sweep] samples must be at least 1"),
+        "{err}"
+    );
+    let err = DesignConfig::from_toml("[merit]\nrange_samples = 0\n", "bad.toml").unwrap_err();
+    assert!(
+        err.to_string().contains("range_samples = 0") && err.to_string().contains("range = 0.5"),
+        "{err}"
+    );
+    assert!(DesignConfig::from_toml("[merit]\nrange_samples = 0\n[objective]\nrange = 0.0\n", "ok.toml").is_ok());
 }
 
 #[test]
