@@ -242,3 +242,86 @@ fn evaluate_reads_the_design_file_whole() {
     assert_eq!(overridden["sensed_nolls"], serde_json::json!([2, 3, 4, 5]));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A beam propagation coarse enough for a test: 4 um across, dz = 2000 um, one solve.
+const TINY_BPM: &str =
+    "model = \"bpm\"\ndx_um = 4.0\ndz_um = 2000.0\nwidth_um = 400.0\npml_cells = 8\nrichardson = false\n";
+
+/// `STUDY` with its `[search]` iterations, refinement and levels replaced.
+fn study_with(iterations: u64, fast: &str, full: &str) -> String {
+    let common = STUDY.split("[search]").next().unwrap();
+    format!("{common}[search]\niterations = {iterations}\n[fidelity.fast]\n{fast}[fidelity.full]\n{full}")
+}
+
+/// Each level's objective takes its floor from the paper's throughput on that level: the paper's
+/// design has no throughput shortfall on the full level even where it couples less than on the fast one.
+#[test]
+fn each_level_is_scored_against_its_own_throughput_floor() {
+    let dir = scratch("design-floors");
+    let config = dir.join("study.toml");
+    std::fs::write(
+        &config,
+        study_with(2, "model = \"ideal\"\nunitary_seed = 1\n", TINY_BPM),
+    )
+    .unwrap();
+    let out = dir.join("run");
+    let c = config.to_str().unwrap();
+    let run = lantern(&[
+        "design",
+        "optimize",
+        "--config",
+        c,
+        "--out",
+        out.to_str().unwrap(),
+        "--no-cache",
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let report = json(&out.join("report.json"));
+    let (fast, full) = (&report["paper"]["fast"], &report["paper"]["full"]);
+    let throughput = |level: &serde_json::Value| level["throughput"].as_f64().unwrap();
+    assert!(
+        throughput(full) < throughput(fast),
+        "the levels' throughputs differ: {report}"
+    );
+    for level in [fast, full] {
+        let f = |key: &str| level[key].as_f64().unwrap();
+        let unpenalised = f("crb_rad").log10() + 0.5 * f("range_rms_rad");
+        assert!((f("objective") - unpenalised).abs() < 1e-9, "{level}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The paper's design is beam-propagated through the port cache, so a resumed study reads it back.
+#[test]
+fn the_reference_design_goes_through_the_port_cache() {
+    let dir = scratch("design-cache");
+    let config = dir.join("study.toml");
+    std::fs::write(
+        &config,
+        study_with(1, TINY_BPM, "model = \"ideal\"\nunitary_seed = 2\n"),
+    )
+    .unwrap();
+    let (out, cache) = (dir.join("run"), dir.join("cache"));
+    let mut args = vec!["design", "optimize", "--config", config.to_str().unwrap()];
+    args.extend([
+        "--out",
+        out.to_str().unwrap(),
+        "--skip-full",
+        "--cache-dir",
+        cache.to_str().unwrap(),
+    ]);
+    let run = lantern(&args);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let cached = || std::fs::read_dir(&cache).map_or(0, |d| d.count());
+    let entries = cached();
+    assert!(entries > 0, "the paper's ports are cached");
+    args.push("--resume");
+    let again = lantern(&args);
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    assert_eq!(
+        cached(),
+        entries,
+        "the resumed run propagates nothing new into the cache"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

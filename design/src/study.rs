@@ -45,12 +45,19 @@ impl DesignStudy {
         figures_of_merit(&model, &self.merit)
     }
 
-    /// Evaluates the design at `u`: a design that cannot be built is logged with its reason and
-    /// the infeasible objective, never an error.
-    pub fn evaluate(&self, u: &[f64], fidelity: &Fidelity, on_step: &(dyn Fn() + Sync)) -> Evaluation {
+    /// Evaluates the design at `u`, its beam-propagated ports taken from and kept in `cache_dir`
+    /// when given: a design that cannot be built is logged with its reason and the infeasible
+    /// objective, never an error.
+    pub fn evaluate(
+        &self,
+        u: &[f64],
+        fidelity: &Fidelity,
+        cache_dir: Option<&std::path::Path>,
+        on_step: &(dyn Fn() + Sync),
+    ) -> Evaluation {
         let start = Instant::now();
         let design = self.space.design(u);
-        let (figures, objective, status) = match self.figures(&design, fidelity, None, on_step) {
+        let (figures, objective, status) = match self.figures(&design, fidelity, cache_dir, on_step) {
             Ok(f) => (
                 Some(f),
                 self.weights.value(&f, self.reference_throughput),
@@ -110,7 +117,7 @@ pub fn optimise(
                 *replayed.lock().expect("not poisoned") += 1;
                 e.clone()
             }
-            None => study.evaluate(u, fidelity, &|| {}),
+            None => study.evaluate(u, fidelity, None, &|| {}),
         };
         let value = e.objective;
         match log.record(e, true) {

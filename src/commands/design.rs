@@ -50,7 +50,8 @@ pub struct OptimizeArgs {
     /// Skip the full-fidelity verification (report.json holds null there).
     #[arg(long)]
     pub skip_full: bool,
-    /// Cache of beam-propagated ports for the full level (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
+    /// Cache of beam-propagated ports for the paper's design on every level and the best on the
+    /// full one (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
     #[arg(long)]
     pub cache_dir: Option<PathBuf>,
     #[arg(long)]
@@ -164,8 +165,14 @@ fn cache_dir(given: &Option<PathBuf>, no_cache: bool) -> Option<PathBuf> {
 }
 
 /// The study of a config at `fidelity`: its space, merit, weights, with the reference design's
-/// throughput on that level as the objective's floor. Returns the reference's evaluation too.
-fn study(config: &DesignConfig, fidelity: &Fidelity, origin: &str) -> Result<(DesignStudy, Evaluation), CliError> {
+/// throughput on that level as the objective's floor. Returns the reference's evaluation too,
+/// its ports taken from and kept in `cache` (a resumed run does not propagate them again).
+fn study(
+    config: &DesignConfig,
+    fidelity: &Fidelity,
+    origin: &str,
+    cache: Option<&Path>,
+) -> Result<(DesignStudy, Evaluation), CliError> {
     let mut study = DesignStudy {
         space: config.space(origin)?,
         merit: config.merit,
@@ -174,7 +181,7 @@ fn study(config: &DesignConfig, fidelity: &Fidelity, origin: &str) -> Result<(De
         reference_throughput: 0.0,
     };
     let u0 = study.space.base_coordinates();
-    let reference = study.evaluate(&u0, fidelity, &|| {});
+    let reference = study.evaluate(&u0, fidelity, cache, &|| {});
     let Some(figures) = reference.figures else {
         return Err(CliError::Usage(format!(
             "{origin}: the base design cannot be evaluated: {}",
@@ -214,7 +221,7 @@ fn full_figures(
     Ok(figures_of_merit(&model, &study.merit)?)
 }
 
-/// Figures and objective as JSON.
+/// Figures and objective, against the floor of `study`'s level, as JSON.
 fn figures_json(study: &DesignStudy, figures: &FiguresOfMerit) -> serde_json::Value {
     let mut v = serde_json::to_value(figures).expect("figures serialise");
     v["objective"] = json!(study.weights.value(figures, study.reference_throughput));
@@ -232,7 +239,7 @@ pub fn optimize(
 ) -> Result<serde_json::Value, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
     let origin = "design config";
-    let (study_fast, reference) = study(config, &config.fidelity.fast, origin)?;
+    let (study_fast, reference) = study(config, &config.fidelity.fast, origin, cache)?;
     let mut search = config.search;
     if let Some(n) = iterations {
         search.iterations = n;
@@ -256,7 +263,7 @@ pub fn optimize(
     // The refinement: a local search from the fast winner on the refine level.
     let refined = match config.fidelity.refine {
         Some(level) if config.refine.iterations > 0 => {
-            let (study_refine, reference_refine) = study(config, &level, origin)?;
+            let (study_refine, reference_refine) = study(config, &level, origin, cache)?;
             let stage = SearchStage {
                 study: &study_refine,
                 fidelity: &level,
@@ -318,7 +325,12 @@ pub fn optimize(
     write_text(&best_path, &(header + &geometry.to_toml()))?;
     write_text(&out.join("best_design.toml"), &best_design.to_toml())?;
     plot_layouts(&out.join("layouts.png"), &config.design.geometry()?, &geometry)?;
-    let full_json = |f: Option<FiguresOfMerit>| f.map(|f| figures_json(study, &f));
+    // The full level scored against its own floor: the paper's throughput there.
+    let study_full = paper_full.map(|paper| DesignStudy {
+        reference_throughput: paper.throughput,
+        ..study.clone()
+    });
+    let full_json = |f: Option<FiguresOfMerit>| f.zip(study_full.as_ref()).map(|(f, s)| figures_json(s, &f));
     let refine_json = match &refined {
         Some((study_refine, reference_refine, level, run)) => {
             let best = match run.0.best_figures() {
@@ -581,7 +593,7 @@ fn sweep(args: &SweepArgs) -> Result<(), CliError> {
     let config = DesignConfig::load(&args.config)?;
     let origin = args.config.display().to_string();
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
-    let (study, _) = study(&config, &config.fidelity.fast, &origin)?;
+    let (study, _) = study(&config, &config.fidelity.fast, &origin, None)?;
     let points = latin_hypercube(config.sweep.samples, study.space.dimension(), config.sweep.seed);
     let mine = args.shard.indices(points.len());
     let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();
@@ -589,7 +601,7 @@ fn sweep(args: &SweepArgs) -> Result<(), CliError> {
     let log = EvaluationLog::create(&path, &names, false)?;
     let bar = progress_bar("design sweep", mine.len() as u64);
     for &i in &mine {
-        let mut e = study.evaluate(&points[i], &config.fidelity.fast, &|| {});
+        let mut e = study.evaluate(&points[i], &config.fidelity.fast, None, &|| {});
         e.index = i;
         log.record(e, false)?;
         bar.inc(1);
@@ -619,7 +631,7 @@ fn merge(args: &MergeArgs) -> Result<(), CliError> {
     let best = rows
         .iter()
         .min_by(|a, b| a.objective.total_cmp(&b.objective))
-        .expect("a sweep has points");
+        .expect("a merged sweep has points");
     let values: Vec<String> = names
         .iter()
         .zip(&best.values)
