@@ -1,0 +1,190 @@
+//! Every reader of user files, fed valid files truncated at a random point or with random bytes
+//! overwritten or flipped: it returns an error (truncated binary files always), never panics, and
+//! what it accepts is consistent (an array's shape matches its data).
+
+use std::path::{Path, PathBuf};
+
+use lantern_calib::fits::read_fits;
+use lantern_calib::photometry::Frames;
+use lantern_design::{DesignConfig, LanternDesign};
+use lantern_loop::Scenario;
+use lantern_model::array_io::{read_npy, write_npy};
+use lantern_model::lantern_geometry::LanternGeometry;
+use lantern_model::model_file::{load_model, save_model};
+use lantern_model::{C64, LanternModel};
+use proptest::prelude::*;
+use proptest::sample::Index;
+
+/// How a valid file is damaged.
+#[derive(Debug, Clone)]
+enum Damage {
+    /// Cut before this byte.
+    Truncate(Index),
+    /// These bytes replaced.
+    Overwrite(Vec<(Index, u8)>),
+    /// One bit of each of these bytes flipped.
+    Flip(Vec<(Index, u8)>),
+}
+
+impl Damage {
+    fn apply(&self, valid: &[u8]) -> Vec<u8> {
+        let mut bytes = valid.to_vec();
+        match self {
+            Self::Truncate(at) => bytes.truncate(at.index(valid.len())),
+            Self::Overwrite(edits) => edits.iter().for_each(|(at, b)| bytes[at.index(valid.len())] = *b),
+            Self::Flip(edits) => edits
+                .iter()
+                .for_each(|(at, bit)| bytes[at.index(valid.len())] ^= 1 << bit),
+        }
+        bytes
+    }
+
+    fn truncates(&self) -> bool {
+        matches!(self, Self::Truncate(_))
+    }
+}
+
+fn damage() -> impl Strategy<Value = Damage> {
+    let edits = |values: BoxedStrategy<u8>| proptest::collection::vec((any::<Index>(), values), 1..6);
+    prop_oneof![
+        any::<Index>().prop_map(Damage::Truncate),
+        edits(any::<u8>().boxed()).prop_map(Damage::Overwrite),
+        edits((0u8..8).boxed()).prop_map(Damage::Flip),
+    ]
+}
+
+fn config() -> ProptestConfig {
+    ProptestConfig {
+        cases: 1000,
+        failure_persistence: None,
+        ..ProptestConfig::default()
+    }
+}
+
+/// A scratch folder of this test binary.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("lantern-fuzz-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// `valid`, damaged, written to `at`.
+fn write_damaged(at: &Path, valid: &[u8], damage: &Damage) {
+    std::fs::write(at, damage.apply(valid)).unwrap();
+}
+
+fn example(name: &str) -> String {
+    std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples").join(name)).unwrap()
+}
+
+/// A valid `.npy` float64 [2, 3, 4].
+fn valid_npy(dir: &Path) -> Vec<u8> {
+    let path = dir.join("valid.npy");
+    let data: Vec<f64> = (0..24).map(|i| i as f64 * 0.5).collect();
+    write_npy(&path, &[2, 3, 4], &data).unwrap();
+    std::fs::read(path).unwrap()
+}
+
+/// A valid lantern-model `.npz`: 8 x 8 pupil pixels, 2 modes, 3 ports.
+fn valid_npz(dir: &Path) -> Vec<u8> {
+    let pixels = 64;
+    let amplitude: Vec<f64> = (0..pixels).map(|i| if i % 9 == 0 { 0.0 } else { 1.0 }).collect();
+    let modes: Vec<f64> = (0..2 * pixels).map(|i| (i as f64 * 0.37).sin()).collect();
+    let to_ports: Vec<C64> = (0..3 * pixels)
+        .map(|i| C64::new((i as f64 * 0.11).cos(), (i as f64 * 0.23).sin()) * 0.1)
+        .collect();
+    let model = LanternModel::from_ports(8, amplitude, modes, to_ports, Some(1.55e-6)).unwrap();
+    let path = dir.join("valid.npz");
+    save_model(&model, &path).unwrap();
+    std::fs::read(path).unwrap()
+}
+
+/// A valid FITS cube [2, 3, 4] of float64, its data not padded to a block (the reader does not ask
+/// for the padding, so every cut of the file removes data it needs).
+fn valid_fits() -> Vec<u8> {
+    let cards = [
+        format!("{:<8}= {:>20}", "SIMPLE", "T"),
+        format!("{:<8}= {:>20}", "BITPIX", -64),
+        format!("{:<8}= {:>20}", "NAXIS", 3),
+        format!("{:<8}= {:>20}", "NAXIS1", 4),
+        format!("{:<8}= {:>20}", "NAXIS2", 3),
+        format!("{:<8}= {:>20}", "NAXIS3", 2),
+        format!("{:<8}= {:>20}", "BSCALE", 2.0),
+        "END".into(),
+    ];
+    let mut bytes: Vec<u8> = cards.iter().flat_map(|c| format!("{c:<80}").into_bytes()).collect();
+    bytes.resize(2880, b' ');
+    bytes.extend((0..24).flat_map(|i| (i as f64).to_be_bytes()));
+    bytes
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    #[test]
+    fn damaged_npy_is_refused_or_consistent(damage in damage()) {
+        let dir = scratch("npy");
+        let path = dir.join("damaged.npy");
+        write_damaged(&path, &valid_npy(&dir), &damage);
+        match read_npy::<f64>(&path, "frames") {
+            Ok(a) => {
+                prop_assert!(!damage.truncates());
+                prop_assert_eq!(a.shape.iter().product::<usize>(), a.data.len());
+            }
+            Err(e) => prop_assert!(e.to_string().contains("damaged.npy"), "{}", e),
+        }
+    }
+
+    #[test]
+    fn damaged_model_npz_is_refused_or_consistent(damage in damage()) {
+        let dir = scratch("npz");
+        let path = dir.join("damaged.npz");
+        write_damaged(&path, &valid_npz(&dir), &damage);
+        match load_model(&path) {
+            Ok(model) => {
+                prop_assert!(!damage.truncates());
+                prop_assert_eq!(model.pupil_amplitude().len(), model.pupil_pixels().pow(2));
+            }
+            Err(e) => prop_assert!(e.to_string().contains("damaged.npz"), "{}", e),
+        }
+    }
+
+    #[test]
+    fn damaged_fits_is_refused_or_consistent(damage in damage()) {
+        let dir = scratch("fits");
+        let path = dir.join("damaged.fits");
+        write_damaged(&path, &valid_fits(), &damage);
+        match read_fits(&path) {
+            Ok(image) => {
+                prop_assert!(!damage.truncates());
+                prop_assert_eq!(image.shape.iter().product::<usize>(), image.data.len());
+                // The photometry reader takes what the FITS reader gives, or refuses it.
+                let _ = Frames::new("damaged.fits", &image.shape, image.data);
+            }
+            Err(e) => prop_assert!(e.to_string().contains("damaged.fits"), "{}", e),
+        }
+    }
+
+    #[test]
+    fn damaged_toml_is_refused_or_read(damage in damage()) {
+        let geometry = example("paper-19port.toml");
+        let text = String::from_utf8_lossy(&damage.apply(geometry.as_bytes())).into_owned();
+        let _ = LanternGeometry::from_toml(&text, "damaged.toml");
+        let study = example("design-19port.toml");
+        let text = String::from_utf8_lossy(&damage.apply(study.as_bytes())).into_owned();
+        let _ = DesignConfig::from_toml(&text, "damaged.toml");
+        let design = example("design-19port-best.toml");
+        let text = String::from_utf8_lossy(&damage.apply(design.as_bytes())).into_owned();
+        let _ = LanternDesign::from_toml(&text, "damaged.toml");
+    }
+
+    #[test]
+    fn damaged_scenario_is_refused_or_read(damage in damage()) {
+        let dir = scratch("scenario");
+        let path = dir.join("damaged.toml");
+        write_damaged(&path, example("paper-scao.toml").as_bytes(), &damage);
+        if let Err(e) = Scenario::load(&path) {
+            prop_assert!(e.to_string().contains("damaged.toml"), "{}", e);
+        }
+    }
+}
