@@ -45,7 +45,14 @@ pub fn load_model(path: &Path) -> Result<LanternModel> {
     let wavelength: Option<Array<f64>> = npz.optional("wavelength_m")?;
     let wavelength_m = match wavelength {
         None => None,
-        Some(w) if w.data.len() == 1 => Some(w.data[0]),
+        Some(w) if w.data.len() == 1 && w.data[0] > 0.0 && w.data[0].is_finite() => Some(w.data[0]),
+        Some(w) if w.data.len() == 1 => {
+            return Err(ModelError::Values {
+                origin,
+                array: "wavelength_m".into(),
+                problem: format!("is {}, expected a finite wavelength > 0 (m)", w.data[0]),
+            });
+        }
         Some(w) => {
             return Err(ModelError::Shape {
                 origin,
@@ -66,5 +73,57 @@ pub fn load_model(path: &Path) -> Result<LanternModel> {
             problem: "is <= 0 everywhere, expected a pupil that transmits light".into(),
         });
     }
-    LanternModel::from_ports(p, amplitude.data, modes.data, to_ports.data, wavelength_m)
+    LanternModel::from_ports(p, amplitude.data, modes.data, to_ports.data, wavelength_m).map_err(|e| match e {
+        ModelError::Shape {
+            array, found, expected, ..
+        } => ModelError::Shape {
+            origin,
+            array,
+            found,
+            expected,
+        },
+        other => other,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Writes a model file of 2 x 2 pupil pixels with `modes` modes and `ports` ports.
+    fn write(path: &Path, amplitude: [f64; 4], modes: usize, ports: usize, wavelength_m: f64) {
+        let mut out = NpzOut::create(path).unwrap();
+        out.add("pupil_amplitude", &[2, 2], &amplitude).unwrap();
+        out.add("modes", &[modes, 2, 2], &vec![0.5; modes * 4]).unwrap();
+        out.add("to_ports", &[ports, 4], &vec![C64::new(0.5, 0.0); ports * 4])
+            .unwrap();
+        out.add("wavelength_m", &[], &[wavelength_m]).unwrap();
+        out.finish().unwrap();
+    }
+
+    #[test]
+    fn impossible_models_are_refused_naming_the_file_and_the_array() {
+        let dir = std::env::temp_dir().join(format!("lantern-model-file-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("m.npz");
+        let refusal = |amplitude, modes, ports, wavelength_m| {
+            write(&path, amplitude, modes, ports, wavelength_m);
+            load_model(&path).unwrap_err().to_string()
+        };
+        let ok = [1.0, 1.0, 0.0, 1.0];
+        for (err, array) in [
+            (
+                refusal([0.0, -1.0, 0.0, -0.5], 1, 1, 1.55e-6),
+                "`pupil_amplitude` is <= 0 everywhere",
+            ),
+            (refusal(ok, 0, 1, 1.55e-6), "`modes`"),
+            (refusal(ok, 1, 0, 1.55e-6), "`to_ports`"),
+            (refusal(ok, 1, 1, -1.0), "`wavelength_m` is -1"),
+        ] {
+            assert!(err.contains("m.npz") && err.contains(array), "{err}");
+        }
+        write(&path, ok, 1, 1, 1.55e-6);
+        assert_eq!(load_model(&path).unwrap().n_ports(), 1);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
