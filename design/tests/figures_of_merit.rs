@@ -46,7 +46,7 @@ fn crb_matches_the_monte_carlo_error_of_maximum_likelihood() {
         None,
     );
     let mut rng = StdRng::seed_from_u64(11);
-    let trials = 2000;
+    let trials = 20_000;
     let mut squared = 0.0;
     for _ in 0..trials {
         let measured: Vec<f64> = flat
@@ -57,8 +57,10 @@ fn crb_matches_the_monte_carlo_error_of_maximum_likelihood() {
         squared += estimate.iter().map(|a| a * a).sum::<f64>();
     }
     let rms = (squared / trials as f64).sqrt();
-    // The RMS of 2000 draws of a 3-mode error is known to about 1/sqrt(2 * 3 * 2000) = 1.3%.
-    assert!((rms / crb - 1.0).abs() < 0.05, "Monte-Carlo {rms:.4e} vs CRB {crb:.4e}");
+    // The RMS of 20,000 draws of a 3-mode error is known to about 1/sqrt(2 * 3 * 20000) = 0.3 %:
+    // the 2 % that docs/design.md states is six of those.
+    println!("Monte-Carlo RMS / CRB = {:.4}", rms / crb);
+    assert!((rms / crb - 1.0).abs() < 0.02, "Monte-Carlo {rms:.4e} vs CRB {crb:.4e}");
 }
 
 #[test]
@@ -104,4 +106,49 @@ fn figures_are_reproducible_and_the_throughput_is_the_models() {
         ..settings
     };
     assert!(figures_of_merit(&model, &bad).is_err());
+}
+
+/// The range figure against a plain recomputation: the same mixtures (`random_mixtures`), each
+/// reconstructed by the gradient solver warm-started from the linear one, the RMS over them; and
+/// its small-signal limit, where the noise-free solver inverts the model exactly.
+#[test]
+fn range_figure_is_the_rms_error_of_the_warm_started_gradient_solver() {
+    use lantern_design::figures_of_merit::{random_mixtures, range_rms_rad};
+    use lantern_design::lantern_calib::LinearReconstructor;
+    let model = small_model();
+    let settings = MeritSettings {
+        range_samples: 12,
+        range_input_rms_rad: 0.8,
+        ..MeritSettings::default()
+    };
+    let linear = LinearReconstructor::calibrate(&model, 0.01, Regularisation::Cutoff { fraction: 1e-3 }).unwrap();
+    let solver = GradientRetrieval::new(
+        &model,
+        GradientSettings {
+            extra_starts: settings.range_extra_starts,
+            seed: settings.seed,
+            ..GradientSettings::default()
+        },
+        Some(&linear),
+    );
+    let truth = random_mixtures(12, 3, 0.8, settings.seed);
+    let mut squared = 0.0;
+    for a in truth.chunks_exact(3) {
+        let recovered = solver.reconstruct(&model.intensities(a)).unwrap();
+        squared += recovered.iter().zip(a).map(|(r, t)| (r - t) * (r - t)).sum::<f64>();
+    }
+    let plain = (squared / 12.0).sqrt();
+    let figure = range_rms_rad(&model, &settings).unwrap();
+    println!("range residual at 0.8 rad: {figure:.4e} (plain loop {plain:.4e})");
+    assert!(
+        (figure - plain).abs() <= 1e-12 * plain.max(1e-300),
+        "{figure} vs {plain}"
+    );
+    let small = MeritSettings {
+        range_input_rms_rad: 1e-3,
+        ..settings
+    };
+    let limit = range_rms_rad(&model, &small).unwrap();
+    assert!(limit < 1e-7, "small-signal residual {limit:e} of a 1e-3 rad input");
+    assert!(figure > 10.0 * limit, "{figure:e} vs {limit:e}");
 }
