@@ -355,7 +355,8 @@ fn spec_reads_from_toml() {
 }
 
 /// Per-frame cost on the paper's system: `advance(1/800) + phase_into`, median of many frames,
-/// alone and with a small faer product between frames (as in a loop).
+/// alone and with a small faer product between frames (as in a loop); every timed frame is
+/// checked to be finite and to have moved (no timing limit: the figures are printed).
 /// `cargo test --release -p lantern-loop --test turbulence -- --ignored --nocapture frame_cost`
 #[test]
 #[ignore]
@@ -386,6 +387,7 @@ fn frame_cost_on_the_paper_system() {
     let a = faer::Mat::<f64>::from_fn(64, 64, |i, j| (i + 2 * j) as f64);
     for with_faer in [false, true] {
         let mut times = Vec::with_capacity(8000);
+        let mut previous = phase.clone();
         for _ in 0..8000 {
             if with_faer {
                 std::hint::black_box(&a * &a);
@@ -394,6 +396,10 @@ fn frame_cost_on_the_paper_system() {
             screen.advance(1.0 / 800.0).unwrap();
             screen.phase_into(&mut phase);
             times.push(t.elapsed().as_secs_f64());
+            // What is timed is a screen that flows: every frame finite and moved on.
+            assert!(phase.iter().all(|v| v.is_finite()), "a non-finite phase");
+            assert!(phase != previous, "the screen did not move in 1/800 s at 10 m/s");
+            previous.copy_from_slice(&phase);
         }
         let mut phase_only: Vec<f64> = (0..2000)
             .map(|_| {
