@@ -182,6 +182,11 @@ fn run(cli: Cli) -> Result<(), CliError> {
 }
 
 fn main() -> ExitCode {
+    // faer's solvers called without an explicit parallelism (the small Cholesky solves of the
+    // gradient reconstructor, inside the loop's parallel runs) block their work by the number of
+    // threads, which changes the rounding: run them sequentially, so that a seed gives the same
+    // numbers on any number of threads. Large products name their parallelism.
+    faer::set_global_parallelism(faer::Par::Seq);
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -150,3 +150,43 @@ fn a_model_with_a_dark_pupil_is_refused() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The same seed gives the same loop whatever the number of threads: strehl.csv byte for byte
+/// with one thread and with two.
+#[test]
+fn the_loop_does_not_depend_on_the_thread_count() {
+    let dir = scratch("loop-threads");
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let run = |threads: &str| {
+        let out = dir.join(format!("out-{threads}"));
+        let result = std::process::Command::new(env!("CARGO_BIN_EXE_lantern"))
+            .env("RAYON_NUM_THREADS", threads)
+            .args([
+                "loop",
+                "--config",
+                config.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .args(["--configs", "single,linear,gradient", "--frames", "30", "--seed", "3"])
+            .output()
+            .unwrap();
+        succeeds(result);
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        // Every run's eventual Strehl to the last bit (strehl.csv rounds to 6 decimals).
+        let eventual: Vec<f64> = summary["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| r["eventual_strehl"].as_f64().unwrap())
+            .collect();
+        (std::fs::read_to_string(out.join("strehl.csv")).unwrap(), eventual)
+    };
+    let (one, two) = (run("1"), run("2"));
+    assert!(one.0.lines().count() > 30, "{}", one.0);
+    assert_eq!(one.1.len(), 3);
+    assert_eq!(one, two, "the loop differs between 1 and 2 threads");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -285,20 +285,18 @@ impl ModulatedPyramid {
         assert_eq!(pupil_field.len(), n * n, "pyramid pupil field");
         let mut spectrum = vec![C32::default(); m * m];
         self.with_scratch(|scratch| self.focal_spectrum(pupil_field, scratch, &mut spectrum));
-        let threads = rayon::current_num_threads().max(1);
-        let per_thread = self.step_groups.len().div_ceil(threads);
         let d = self.detector_pixels;
-        let mut image = self
+        // One task a step group, summed in the groups' order: the image does not depend on the
+        // number of threads (a reduction tree shaped by the threads would round differently).
+        let parts: Vec<Vec<f64>> = self
             .step_groups
-            .par_chunks(per_thread)
+            .par_chunks(1)
             .map(|groups| self.with_scratch(|scratch| self.modulate(&spectrum, groups, scratch)))
-            .reduce(
-                || vec![0.0; 4 * d * d],
-                |mut a, b| {
-                    a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
-                    a
-                },
-            );
+            .collect();
+        let mut image = vec![0.0; 4 * d * d];
+        for part in parts {
+            image.iter_mut().zip(part).for_each(|(x, y)| *x += y);
+        }
         let scale = 1.0 / ((m as f64).powi(4) * self.spec.modulation_steps as f64);
         image.iter_mut().for_each(|v| *v *= scale);
         image
