@@ -211,13 +211,34 @@ pub fn range_rms_rad(model: &LanternModel, settings: &MeritSettings) -> Result<f
     Ok((squared / settings.range_samples as f64).sqrt())
 }
 
-/// Every figure of merit of `model`.
+/// The most flat throughput a passive lantern model may show: a single solve conserves power to
+/// rounding, an extrapolated basis to its 1e-3 convergence tolerance.
+pub const MAX_THROUGHPUT: f64 = 1.001;
+
+/// A flat throughput a passive lantern can have, else the error that says why it cannot be trusted.
+pub fn check_throughput(throughput: f64) -> Result<f64> {
+    if throughput.is_finite() && (0.0..=MAX_THROUGHPUT).contains(&throughput) {
+        Ok(throughput)
+    } else {
+        Err(DesignError::Parameter {
+            name: "flat throughput".into(),
+            value: throughput,
+            expected: format!(
+                "at most {MAX_THROUGHPUT}: a passive lantern cannot put out more light than it takes in \
+                 (an extrapolated basis whose solves' phases differ too much; see the basis's largest_phase_change_rad)"
+            ),
+        })
+    }
+}
+
+/// Every figure of merit of `model`; a model with more than all the light in its ports is refused.
 pub fn figures_of_merit(model: &LanternModel, settings: &MeritSettings) -> Result<FiguresOfMerit> {
     let settings = settings.validated()?;
+    let throughput = check_throughput(model.flat_throughput())?;
     Ok(FiguresOfMerit {
         crb_rad: cramer_rao_bound_rad(model, settings.photons),
         condition_number: condition_number(model),
         range_rms_rad: range_rms_rad(model, &settings)?,
-        throughput: model.flat_throughput(),
+        throughput,
     })
 }

@@ -152,3 +152,16 @@ fn range_figure_is_the_rms_error_of_the_warm_started_gradient_solver() {
     assert!(limit < 1e-7, "small-signal residual {limit:e} of a 1e-3 rad input");
     assert!(figure > 10.0 * limit, "{figure:e} vs {limit:e}");
 }
+
+/// A throughput above 1 (a broken extrapolation measured 1.56 on a coarse design level) is refused
+/// with its reason; one within the extrapolation's tolerance, and a lossy one, pass.
+#[test]
+fn more_light_out_than_in_is_refused() {
+    use lantern_design::figures_of_merit::check_throughput;
+    assert_eq!(check_throughput(0.9).unwrap(), 0.9);
+    assert_eq!(check_throughput(1.0005).unwrap(), 1.0005);
+    for bad in [1.56, f64::NAN, -0.1] {
+        let e = check_throughput(bad).unwrap_err().to_string();
+        assert!(e.contains("flat throughput") && e.contains("passive"), "{e}");
+    }
+}

@@ -147,7 +147,8 @@ fn flowed_screens_keep_the_von_karman_structure_function_for_a_diagonal_wind() {
     assert_ratios("flowed diagonal", &ratios, 0.10);
 }
 
-/// The extrusion's systematic error, with many more pupils than the tests above.
+/// The extrusion's systematic error, with many more pupils than the tests above: every ratio to
+/// von Karman within 3 % (measured 0.993 .. 1.013 over the 21 ratios, 504 s on 2 cores).
 #[test]
 #[ignore]
 fn flowed_structure_function_with_high_statistics() {
@@ -155,17 +156,17 @@ fn flowed_structure_function_with_high_statistics() {
     assert_ratios(
         "flowed x, 16 x 500 pupils",
         &flowed_structure(&paper_spec([10.0, 0.0]), many.clone(), 500),
-        1.0,
+        0.03,
     );
     assert_ratios(
         "flowed y, 16 x 500 pupils",
         &flowed_structure(&paper_spec([0.0, -10.0]), many.clone(), 500),
-        1.0,
+        0.03,
     );
     assert_ratios(
         "flowed diagonal, 16 x 500 pupils",
         &flowed_structure(&paper_spec([-7.0, -7.0]), many, 500),
-        1.0,
+        0.03,
     );
 }
 
