@@ -251,6 +251,8 @@ fn paper_job_writes_its_report_and_figures() {
         "4",
         "--bpm-dz-um",
         "500",
+        // One solve: extrapolating from steps this long breaks (more light out than in, refused).
+        "--bpm-single-solve",
         "--no-cache",
         "--recon-samples",
         "300",
@@ -314,7 +316,7 @@ fn paper_job_writes_its_report_and_figures() {
     assert!(strehl > 0.0 && strehl <= 1.0, "{strehl}");
     // Characterization of the BPM lantern from a plan on the ideal one: the entrance basis
     // predicts it several times better than the paper's square basis made on the ideal lantern
-    // (measured 3.8e-3 against 3.0e-2 on this coarse propagation); on the ideal lantern as its own
+    // (measured 1.8e-3 against 1.9e-2 on this coarse propagation); on the ideal lantern as its own
     // bench the square basis is right (9e-5).
     let fits = summary["Characterization"]["fits"].as_array().unwrap();
     let median = |bench: &str, basis: &str| {
@@ -356,5 +358,33 @@ fn paper_job_writes_its_report_and_figures() {
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("stage 6/6: lantern design done in "), "{stderr}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A basis extrapolated from steps too long for it puts out more light than it takes in: the
+/// BPM stage refuses it, naming the cause and the way out, before any stage builds on it.
+#[test]
+fn paper_job_refuses_a_basis_with_more_light_out_than_in() {
+    let dir = scratch("paper-broken-basis");
+    let out = lantern(&[
+        "paper",
+        "--out",
+        dir.to_str().unwrap(),
+        "--bpm-dx-um",
+        "4",
+        "--bpm-dz-um",
+        "500",
+        "--no-cache",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let error = stderr
+        .lines()
+        .find(|l| l.starts_with("error:"))
+        .unwrap_or_else(|| panic!("{stderr}"));
+    for needle in ["BPM lantern", "flat throughput", "passive", "--bpm-single-solve"] {
+        assert!(error.contains(needle), "`{error}` should mention `{needle}`");
+    }
+    assert!(!stderr.contains("stage 3/6"), "{stderr}");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -48,7 +48,15 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         .map(|v| v.iter().filter_map(|x| x.as_f64()).collect())
         .unwrap_or_default();
     let s = flat_jacobian_singular_values(&built.model);
-    let throughput = built.model.flat_throughput();
+    // A basis that puts out more light than it takes in is refused here, where its cause is
+    // named, rather than in the stages built on it.
+    let throughput =
+        lantern_design::figures_of_merit::check_throughput(built.model.flat_throughput()).map_err(|e| {
+            CliError::Usage(format!(
+                "the BPM lantern ({}): {e}; use --bpm-single-solve or a smaller --bpm-dz-um",
+                ctx.file("bpm_lantern_model.npz").display()
+            ))
+        })?;
     let solves = solves_description(&run);
     let phase_change = ports
         .iter()
