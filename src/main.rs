@@ -185,7 +185,9 @@ fn main() -> ExitCode {
     // faer's solvers called without an explicit parallelism (the small Cholesky solves of the
     // gradient reconstructor, inside the loop's parallel runs) block their work by the number of
     // threads, which changes the rounding: run them sequentially, so that a seed gives the same
-    // numbers on any number of threads. Large products name their parallelism.
+    // numbers on any number of threads. The one-off SVDs and QRs of calibration and
+    // characterization run sequentially too (on 2 cores the pyramid calibration took as long);
+    // the pseudo-inverse's large product names its parallelism.
     faer::set_global_parallelism(faer::Par::Seq);
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,

@@ -201,13 +201,15 @@ pub fn range_rms_rad(model: &LanternModel, settings: &MeritSettings) -> Result<f
         },
         Some(&linear),
     );
-    let squared: f64 = truth
+    // Collected in order and summed in order: the figure does not depend on the thread count.
+    let per_sample: Vec<f64> = truth
         .par_chunks_exact(m)
         .map(|a| {
             let recovered = gradient.reconstruct_checked(&model.intensities(a));
             recovered.iter().zip(a).map(|(r, t)| (r - t).powi(2)).sum::<f64>()
         })
-        .sum();
+        .collect();
+    let squared: f64 = per_sample.iter().sum();
     Ok((squared / settings.range_samples as f64).sqrt())
 }
 
@@ -225,7 +227,8 @@ pub fn check_throughput(throughput: f64) -> Result<f64> {
             value: throughput,
             expected: format!(
                 "at most {MAX_THROUGHPUT}: a passive lantern cannot put out more light than it takes in \
-                 (an extrapolated basis whose solves' phases differ too much; see the basis's largest_phase_change_rad)"
+                 (for a beam-propagated one: an extrapolated basis whose solves' phases differ too much; \
+                 see the basis's largest_phase_change_rad)"
             ),
         })
     }

@@ -26,7 +26,8 @@ pub fn ranks(values: &[f64]) -> Vec<f64> {
 }
 
 /// Spearman's rank correlation: Pearson's correlation of the ranks (ties averaged), in [-1, 1].
-/// Refuses fewer than 3 pairs, non-finite values, and a side whose values are all equal.
+/// Infinite values rank at the ends (an unbounded Cramer-Rao bound is the worst); refuses fewer
+/// than 3 pairs, NaN, and a side whose values are all equal.
 pub fn spearman(a: &[f64], b: &[f64]) -> Result<f64> {
     let refuse = |message: String| DesignError::Parameter {
         name: "rank correlation".into(),
@@ -40,8 +41,8 @@ pub fn spearman(a: &[f64], b: &[f64]) -> Result<f64> {
             b.len()
         )));
     }
-    if a.iter().chain(b).any(|v| !v.is_finite()) {
-        return Err(refuse("finite values".into()));
+    if a.iter().chain(b).any(|v| v.is_nan()) {
+        return Err(refuse("values that are not NaN".into()));
     }
     let (ra, rb) = (ranks(a), ranks(b));
     let mean = 0.5 * (a.len() + 1) as f64;
@@ -80,6 +81,8 @@ mod tests {
         assert!(spearman(&[1.0, 2.0], &[1.0, 2.0]).is_err());
         assert!(spearman(&[1.0, 2.0, 3.0], &[1.0, 2.0]).is_err());
         assert!(spearman(&[1.0, f64::NAN, 3.0], &[1.0, 2.0, 3.0]).is_err());
+        let unbounded = spearman(&[1.0, f64::INFINITY, 3.0], &[1.0, 5.0, 3.0]).unwrap();
+        assert!((unbounded - 1.0).abs() < 1e-15, "{unbounded}");
         assert!(spearman(&[1.0, 1.0, 1.0], &[1.0, 2.0, 3.0]).is_err());
     }
 

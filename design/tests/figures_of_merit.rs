@@ -153,7 +153,7 @@ fn range_figure_is_the_rms_error_of_the_warm_started_gradient_solver() {
     assert!(figure > 10.0 * limit, "{figure:e} vs {limit:e}");
 }
 
-/// A throughput above 1 (a broken extrapolation measured 1.56 on a coarse design level) is refused
+/// A throughput above 1 (a broken extrapolation gave up to 2.38 on a coarse design level) is refused
 /// with its reason; one within the extrapolation's tolerance, and a lossy one, pass.
 #[test]
 fn more_light_out_than_in_is_refused() {

@@ -117,14 +117,20 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
         .filter_map(|s| Some((s, *s.fast.as_ref().ok()?, *s.full.as_ref().ok()?)))
         .collect();
     let failed = scored.len() - both.len();
+    // A fast level that cannot build a design the full level builds cannot steer the search there.
+    let failed_fast_only = scored.iter().filter(|s| s.fast.is_err() && s.full.is_ok()).count();
+    let failed_full = scored.iter().filter(|s| s.full.is_err()).count();
     let fast_crb: Vec<f64> = both.iter().map(|(_, f, _)| f.crb_rad).collect();
     let full_crb: Vec<f64> = both.iter().map(|(_, _, f)| f.crb_rad).collect();
-    let rho = spearman(&fast_crb, &full_crb)?;
+    // Too few designs to rank leave rho undefined: reported as null, and no steering.
+    let rho = spearman(&fast_crb, &full_crb).ok();
     let (worst_throughput, worst_source) = both
         .iter()
         .map(|(s, fast, full)| ((fast.throughput - full.throughput).abs(), s.source.as_str()))
         .fold((0.0, ""), |a, b| if b.0 > a.0 { b } else { a });
-    let steers = rho >= MIN_RANK_CORRELATION && worst_throughput <= MAX_THROUGHPUT_DIFFERENCE;
+    let steers = rho.is_some_and(|r| r >= MIN_RANK_CORRELATION)
+        && worst_throughput <= MAX_THROUGHPUT_DIFFERENCE
+        && failed_fast_only == 0;
     plot_ranking(&args.out.join("levels.png"), &both)?;
     let summary = json!({
         "config": args.config,
@@ -132,6 +138,8 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
         "full": config.fidelity.full.describe(),
         "designs": both.len(),
         "failed_at_a_level": failed,
+        "failed_at_the_fast_level_only": failed_fast_only,
+        "failed_at_the_full_level": failed_full,
         "crb_rank_correlation": rho,
         "worst_throughput_difference": worst_throughput,
         "worst_throughput_design": worst_source,
@@ -141,8 +149,12 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
     });
     let json_path = args.out.join("levels.json");
     write_text(&json_path, &serde_json::to_string_pretty(&summary).expect("serialises"))?;
+    let rho_text = rho.map_or("undefined (fewer than 3 designs ranked)".to_string(), |r| {
+        format!("{r:.3}")
+    });
     println!(
-        "{} designs at both levels ({failed} failed at one): CRB rank correlation {rho:.3} (needs >= {MIN_RANK_CORRELATION}), \
+        "{} designs at both levels ({failed} failed at one, {failed_fast_only} at the fast level only): \
+         CRB rank correlation {rho_text} (needs >= {MIN_RANK_CORRELATION}), \
          worst throughput difference {worst_throughput:.4} ({worst_source}; needs <= {MAX_THROUGHPUT_DIFFERENCE}): \
          the fast level {} the search",
         both.len(),
@@ -161,9 +173,11 @@ fn table_row(s: &Scored) -> String {
     };
     let status = match (&s.fast, &s.full) {
         (Ok(_), Ok(_)) => "ok".to_string(),
-        (Err(e), _) => format!("fast: {e}").replace(',', ";"),
-        (_, Err(e)) => format!("full: {e}").replace(',', ";"),
-    };
+        (Err(e), Ok(_)) => format!("fast: {e}"),
+        (Ok(_), Err(e)) => format!("full: {e}"),
+        (Err(a), Err(b)) => format!("fast: {a}; full: {b}"),
+    }
+    .replace(',', ";");
     let values: Vec<String> = s.values.iter().map(|v| v.to_string()).collect();
     format!(
         "{},{},{},{},{status}\n",
@@ -185,6 +199,7 @@ fn plot_ranking(path: &Path, both: &[(&Scored, FiguresOfMerit, FiguresOfMerit)])
             .iter()
             .enumerate()
             .map(|(r, &i)| ((r + 1) as f64, pick(i)))
+            .filter(|(_, crb)| crb.is_finite())
             .collect(),
     };
     let axes = LineAxes {
