@@ -6,6 +6,7 @@ mod commands;
 mod model_card;
 mod paper;
 mod plot;
+mod port_cache;
 mod progress;
 
 use std::path::PathBuf;
@@ -51,12 +52,8 @@ enum Command {
         /// One solve at --bpm-dz-um, not extrapolated.
         #[arg(long)]
         bpm_single_solve: bool,
-        /// Cache of beam-propagated ports (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
-        #[arg(long)]
-        cache_dir: Option<PathBuf>,
-        /// Recompute the beam propagation even if cached.
-        #[arg(long)]
-        no_cache: bool,
+        #[command(flatten)]
+        cache: port_cache::PortCacheArgs,
         /// Test frames of the reconstruction study (the paper's test set has 12,000).
         #[arg(long, default_value_t = 2_000)]
         recon_samples: usize,
@@ -130,8 +127,7 @@ fn run(cli: Cli) -> Result<(), CliError> {
             bpm_dx_um,
             bpm_dz_um,
             bpm_single_solve,
-            cache_dir,
-            no_cache,
+            cache,
             recon_samples,
             nn_epochs,
             nn_samples,
@@ -148,16 +144,11 @@ fn run(cli: Cli) -> Result<(), CliError> {
                 richardson: !bpm_single_solve,
                 ..Default::default()
             };
-            let cache_dir = if no_cache {
-                None
-            } else {
-                cache_dir.or_else(lantern_model::bpm_basis::default_cache_dir)
-            };
             paper::run(paper::Context {
                 out,
                 seed,
                 bpm,
-                cache_dir,
+                cache_dir: cache.dir(),
                 recon_samples,
                 nn_epochs,
                 nn_samples,

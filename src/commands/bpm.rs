@@ -6,7 +6,7 @@ use std::time::Instant;
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use lantern_model::bpm::BpmSettings;
-use lantern_model::bpm_basis::{BasisRun, PortField, default_cache_dir, save_basis};
+use lantern_model::bpm_basis::{BasisRun, PortField, save_basis};
 use lantern_model::bpm_extrapolation::BRANCH_IN_DOUBT_RAD;
 use lantern_model::input_basis::InputBasis;
 use lantern_model::lantern_geometry::LanternGeometry;
@@ -14,6 +14,7 @@ use serde_json::json;
 
 use crate::cli_error::CliError;
 use crate::plot::{Image, LineAxes, Series, image_grid, line_plot};
+use crate::port_cache::PortCacheArgs;
 
 #[derive(Args)]
 pub struct BpmArgs {
@@ -47,12 +48,8 @@ pub struct BpmArgs {
     /// Propagate one port only.
     #[arg(long)]
     pub port: Option<usize>,
-    /// Cache folder (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
-    #[arg(long)]
-    pub cache_dir: Option<PathBuf>,
-    /// Recompute even what the cache holds, and store nothing.
-    #[arg(long)]
-    pub no_cache: bool,
+    #[command(flatten)]
+    pub cache: PortCacheArgs,
 }
 
 /// Runs the basis and returns the ports' results with the run.
@@ -84,11 +81,7 @@ pub fn compute(args: &BpmArgs) -> Result<(BasisRun, Vec<PortField>, f64), CliErr
         Some(p) => vec![p],
         None => (0..run.geometry.ports()).collect(),
     };
-    let cache = if args.no_cache {
-        None
-    } else {
-        args.cache_dir.clone().or_else(default_cache_dir)
-    };
+    let cache = args.cache.dir();
     let bar = ProgressBar::new((run.steps_per_port() * ports.len()) as u64);
     bar.set_style(
         ProgressStyle::with_template("bpm {bar:30} {pos}/{len} steps ({elapsed}, eta {eta})")

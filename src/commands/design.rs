@@ -18,6 +18,7 @@ use serde_json::json;
 
 use crate::cli_error::CliError;
 use crate::plot::{Image, LineAxes, Series, image_grid, line_plot};
+use crate::port_cache::PortCacheArgs;
 use crate::progress::progress_bar;
 
 #[derive(Subcommand)]
@@ -53,12 +54,9 @@ pub struct OptimizeArgs {
     /// Skip the full-fidelity verification (report.json holds null there).
     #[arg(long)]
     pub skip_full: bool,
-    /// Cache of beam-propagated ports for the paper's design on every level and the best on the
-    /// full one (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
-    #[arg(long)]
-    pub cache_dir: Option<PathBuf>,
-    #[arg(long)]
-    pub no_cache: bool,
+    /// The port cache, for the paper's design on every level and the best on the full one.
+    #[command(flatten)]
+    pub cache: PortCacheArgs,
 }
 
 #[derive(Args)]
@@ -82,11 +80,8 @@ pub struct EvaluateArgs {
     /// Also write the figures as JSON here.
     #[arg(long)]
     pub json: Option<PathBuf>,
-    /// Cache of beam-propagated ports (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
-    #[arg(long)]
-    pub cache_dir: Option<PathBuf>,
-    #[arg(long)]
-    pub no_cache: bool,
+    #[command(flatten)]
+    pub cache: PortCacheArgs,
 }
 
 #[derive(Args)]
@@ -134,7 +129,7 @@ pub fn run(command: &DesignCommand) -> Result<(), CliError> {
     match command {
         DesignCommand::Optimize(args) => {
             let config = DesignConfig::load(&args.config)?;
-            let cache = cache_dir(&args.cache_dir, args.no_cache);
+            let cache = args.cache.dir();
             let report = optimize(
                 &config,
                 &args.out,
@@ -156,15 +151,6 @@ pub fn run(command: &DesignCommand) -> Result<(), CliError> {
         DesignCommand::Sweep(args) => sweep(args),
         DesignCommand::Merge(args) => merge(args),
         DesignCommand::Levels(args) => super::design_levels::levels(args),
-    }
-}
-
-/// The port cache: `--cache-dir`, else the default one, none with `--no-cache`.
-pub(crate) fn cache_dir(given: &Option<PathBuf>, no_cache: bool) -> Option<PathBuf> {
-    if no_cache {
-        None
-    } else {
-        given.clone().or_else(lantern_model::bpm_basis::default_cache_dir)
     }
 }
 
@@ -560,7 +546,7 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), CliError> {
         .basis_run(&geometry)?
         .map_or(0, |r| r.steps_per_port() * r.geometry.ports());
     let bar = progress_bar("bpm", steps as u64);
-    let cache = cache_dir(&args.cache_dir, args.no_cache);
+    let cache = args.cache.dir();
     let model = fidelity.model(&geometry, injection, &nolls, cache.as_deref(), &|| bar.inc(1))?;
     bar.finish_and_clear();
     let f = figures_of_merit(&model, &config.merit)?;

@@ -10,9 +10,10 @@ use lantern_design::evaluation_log::read_csv;
 use lantern_design::{DesignConfig, DesignStudy, FiguresOfMerit, latin_hypercube, spearman};
 use serde_json::json;
 
-use super::design::{cache_dir, write_text};
+use super::design::write_text;
 use crate::cli_error::CliError;
 use crate::plot::{LineAxes, Series, line_plot};
+use crate::port_cache::PortCacheArgs;
 use crate::progress::progress_bar;
 
 /// Spearman's rho of the two levels' bounds that a fast level must reach to steer the search.
@@ -35,11 +36,8 @@ pub struct LevelsArgs {
     pub search_log: Option<PathBuf>,
     #[arg(long, default_value_t = 5)]
     pub best: usize,
-    /// Cache of beam-propagated ports (default: $LANTERN_CACHE_DIR, else ~/.cache/lantern).
-    #[arg(long)]
-    pub cache_dir: Option<PathBuf>,
-    #[arg(long)]
-    pub no_cache: bool,
+    #[command(flatten)]
+    pub cache: PortCacheArgs,
 }
 
 /// One design at both levels.
@@ -83,7 +81,7 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
     let drawn = latin_hypercube(args.samples, study.space.dimension(), config.sweep.seed);
     points.extend(drawn.into_iter().enumerate().map(|(i, u)| (format!("sweep {i}"), u)));
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
-    let cache = cache_dir(&args.cache_dir, args.no_cache);
+    let cache = args.cache.dir();
     let table_path = args.out.join("levels.csv");
     let mut table = String::from("source,")
         + &names.join(",")
