@@ -198,17 +198,7 @@ impl NeuralReconstructor {
                 expected: "float32 [N, hidden]".into(),
             });
         }
-        Self::new(input_mean.data, input_scale.data, layers).map_err(|e| match e {
-            ModelError::Shape {
-                array, found, expected, ..
-            } => ModelError::Shape {
-                origin,
-                array,
-                found,
-                expected,
-            },
-            other => other,
-        })
+        Self::new(input_mean.data, input_scale.data, layers).map_err(|e| e.with_origin(&origin))
     }
 }
 

@@ -64,6 +64,24 @@ pub enum ModelError {
 /// Result alias of the model crate.
 pub type Result<T> = std::result::Result<T, ModelError>;
 
+impl ModelError {
+    /// A shape error raised by a constructor, told where its arrays came from (a file read into
+    /// it); any other error unchanged.
+    pub fn with_origin(self, origin: &str) -> Self {
+        match self {
+            ModelError::Shape {
+                array, found, expected, ..
+            } => ModelError::Shape {
+                origin: origin.into(),
+                array,
+                found,
+                expected,
+            },
+            other => other,
+        }
+    }
+}
+
 /// Checks a positive, finite scalar parameter.
 pub fn require_positive(name: &'static str, value: f64) -> Result<f64> {
     if value.is_finite() && value > 0.0 {

@@ -73,17 +73,8 @@ pub fn load_model(path: &Path) -> Result<LanternModel> {
             problem: "is <= 0 everywhere, expected a pupil that transmits light".into(),
         });
     }
-    LanternModel::from_ports(p, amplitude.data, modes.data, to_ports.data, wavelength_m).map_err(|e| match e {
-        ModelError::Shape {
-            array, found, expected, ..
-        } => ModelError::Shape {
-            origin,
-            array,
-            found,
-            expected,
-        },
-        other => other,
-    })
+    LanternModel::from_ports(p, amplitude.data, modes.data, to_ports.data, wavelength_m)
+        .map_err(|e| e.with_origin(&origin))
 }
 
 #[cfg(test)]
