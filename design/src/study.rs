@@ -5,6 +5,7 @@
 use std::sync::Mutex;
 use std::time::Instant;
 
+use crate::config::DesignConfig;
 use crate::design_space::DesignSpace;
 use crate::error::{DesignError, Result};
 use crate::evaluation_log::{Evaluation, EvaluationLog};
@@ -26,6 +27,18 @@ pub struct DesignStudy {
 }
 
 impl DesignStudy {
+    /// The study a config describes, with no throughput floor yet (set `reference_throughput`
+    /// from the reference design's evaluation at the level the objective is scored on).
+    pub fn from_config(config: &DesignConfig, origin: &str) -> Result<Self> {
+        Ok(Self {
+            space: config.space(origin)?,
+            merit: config.merit,
+            weights: config.objective,
+            pupil_pixels: config.pupil_pixels,
+            reference_throughput: 0.0,
+        })
+    }
+
     /// The figures of merit of `design` at `fidelity`.
     pub fn figures(
         &self,

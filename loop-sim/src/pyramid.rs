@@ -222,7 +222,7 @@ impl ModulatedPyramid {
                 None => groups.push((y, vec![x])),
             }
         }
-        // Single steps first, so that consecutive chunks of groups carry similar work.
+        // A fixed order (single steps first): the detector image is summed over the groups in it.
         groups.sort_by_key(|(_, xs)| xs.len());
         let step_groups = groups
             .into_iter()
@@ -290,8 +290,8 @@ impl ModulatedPyramid {
         // number of threads (a reduction tree shaped by the threads would round differently).
         let parts: Vec<Vec<f64>> = self
             .step_groups
-            .par_chunks(1)
-            .map(|groups| self.with_scratch(|scratch| self.modulate(&spectrum, groups, scratch)))
+            .par_iter()
+            .map(|group| self.with_scratch(|scratch| self.modulate(&spectrum, std::slice::from_ref(group), scratch)))
             .collect();
         let mut image = vec![0.0; 4 * d * d];
         for part in parts {

@@ -163,13 +163,7 @@ fn study(
     origin: &str,
     cache: Option<&Path>,
 ) -> Result<(DesignStudy, Evaluation), CliError> {
-    let mut study = DesignStudy {
-        space: config.space(origin)?,
-        merit: config.merit,
-        weights: config.objective,
-        pupil_pixels: config.pupil_pixels,
-        reference_throughput: 0.0,
-    };
+    let mut study = DesignStudy::from_config(config, origin)?;
     let u0 = study.space.base_coordinates();
     let reference = study.evaluate(&u0, fidelity, cache, &|| {});
     let Some(figures) = reference.figures else {

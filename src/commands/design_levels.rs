@@ -51,13 +51,8 @@ struct Scored {
 pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
     let config = DesignConfig::load(&args.config)?;
     let origin = args.config.display().to_string();
-    let study = DesignStudy {
-        space: config.space(&origin)?,
-        merit: config.merit,
-        weights: config.objective,
-        pupil_pixels: config.pupil_pixels,
-        reference_throughput: 0.0,
-    };
+    // Only figures are compared here: no objective, so no throughput floor.
+    let study = DesignStudy::from_config(&config, &origin)?;
     let names: Vec<String> = config.free.iter().map(|f| f.parameter.to_string()).collect();
     // The paper's design, the search's best, then the sweep: a run stopped early has the hardest
     // designs to rank (the best, close together) already in levels.csv.
