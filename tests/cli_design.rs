@@ -37,6 +37,20 @@ unitary_seed = 2
 samples = 5
 "#;
 
+/// `lantern design optimize --config CONFIG --out OUT` and the `extra` flags.
+fn optimize(config: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "design",
+        "optimize",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    lantern(&args)
+}
+
 fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
 }
@@ -47,15 +61,7 @@ fn optimize_reports_both_designs_at_both_levels_resumes_and_writes_a_geometry_bp
     let config = dir.join("study.toml");
     std::fs::write(&config, STUDY).unwrap();
     let out = dir.join("run");
-    let args = [
-        "design",
-        "optimize",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    let run = lantern(&args);
+    let run = optimize(&config, &out, &[]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     for f in [
         "best.toml",
@@ -96,9 +102,7 @@ fn optimize_reports_both_designs_at_both_levels_resumes_and_writes_a_geometry_bp
     assert_eq!(rows, evaluations + 1, "one CSV row per evaluation, and the header");
 
     // Resumed: every evaluation replayed from the log, the same answer.
-    let mut resumed_args = args.to_vec();
-    resumed_args.push("--resume");
-    let again = lantern(&resumed_args);
+    let again = optimize(&config, &out, &["--resume"]);
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
     let resumed = json(&out.join("report.json"));
     assert_eq!(resumed["search"]["replayed"], report["search"]["evaluations"]);
@@ -182,14 +186,7 @@ fn bad_input_is_refused_in_one_line() {
     let config = dir.join("bad.toml");
     std::fs::write(&config, "[[free]]\nparameter = \"f_number\"\nmin = 7.0\nmax = 8.0\n").unwrap();
     assert_refused(
-        &lantern(&[
-            "design",
-            "optimize",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            dir.to_str().unwrap(),
-        ]),
+        &optimize(&config, &dir, &[]),
         &["bad.toml", "f_number", "outside the bounds"],
     );
     let geometry = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/paper-19port.toml");
@@ -252,16 +249,7 @@ fn levels_rank_the_same_designs_at_both_levels() {
     let config = dir.join("study.toml");
     std::fs::write(&config, STUDY).unwrap();
     let search = dir.join("search");
-    let args = [
-        "design",
-        "optimize",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        search.to_str().unwrap(),
-        "--skip-full",
-    ];
-    assert!(lantern(&args).status.success());
+    assert!(optimize(&config, &search, &["--skip-full"]).status.success());
     let levels = |config: &std::path::Path, out: &str| {
         let out = dir.join(out);
         let run = lantern(&[
@@ -344,16 +332,7 @@ fn each_level_is_scored_against_its_own_throughput_floor() {
     )
     .unwrap();
     let out = dir.join("run");
-    let c = config.to_str().unwrap();
-    let run = lantern(&[
-        "design",
-        "optimize",
-        "--config",
-        c,
-        "--out",
-        out.to_str().unwrap(),
-        "--no-cache",
-    ]);
+    let run = optimize(&config, &out, &["--no-cache"]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let report = json(&out.join("report.json"));
     let (fast, full) = (&report["paper"]["fast"], &report["paper"]["full"]);
@@ -381,21 +360,13 @@ fn the_reference_design_goes_through_the_port_cache() {
     )
     .unwrap();
     let (out, cache) = (dir.join("run"), dir.join("cache"));
-    let mut args = vec!["design", "optimize", "--config", config.to_str().unwrap()];
-    args.extend([
-        "--out",
-        out.to_str().unwrap(),
-        "--skip-full",
-        "--cache-dir",
-        cache.to_str().unwrap(),
-    ]);
-    let run = lantern(&args);
+    let args = ["--skip-full", "--cache-dir", cache.to_str().unwrap()];
+    let run = optimize(&config, &out, &args);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let cached = || std::fs::read_dir(&cache).map_or(0, |d| d.count());
     let entries = cached();
     assert!(entries > 0, "the paper's ports are cached");
-    args.push("--resume");
-    let again = lantern(&args);
+    let again = optimize(&config, &out, &[&args[..], &["--resume"]].concat());
     assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
     assert_eq!(
         cached(),

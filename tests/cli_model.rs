@@ -239,11 +239,10 @@ fn bad_input_is_refused_in_one_line() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
-#[test]
-fn paper_job_writes_its_report_and_figures() {
-    let dir = scratch("paper");
-    // A coarse beam propagation keeps the test short; `lantern paper` defaults to the paper's grid.
-    let out = lantern(&[
+/// `lantern paper --out DIR` on a beam propagation coarse enough for a test (the job defaults to
+/// the paper's grid), then `extra`.
+fn coarse_paper(dir: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
         "paper",
         "--out",
         dir.to_str().unwrap(),
@@ -251,28 +250,40 @@ fn paper_job_writes_its_report_and_figures() {
         "4",
         "--bpm-dz-um",
         "500",
-        // One solve: extrapolating from steps this long breaks (more light out than in, refused).
-        "--bpm-single-solve",
         "--no-cache",
-        "--recon-samples",
-        "300",
-        "--nn-samples",
-        "2000",
-        "--nn-epochs",
-        "2",
-        "--calib-study-ports",
-        "5",
-        "--loop-frames",
-        "20",
-        "--loop-dr0",
-        "16",
-        "--design-iterations",
-        "1",
-        "--design-fast",
-        "ideal",
-        "--design-refine-iterations",
-        "0",
-    ]);
+    ];
+    args.extend_from_slice(extra);
+    lantern(&args)
+}
+
+#[test]
+fn paper_job_writes_its_report_and_figures() {
+    let dir = scratch("paper");
+    let out = coarse_paper(
+        &dir,
+        &[
+            // One solve: extrapolating from steps this long breaks (more light out than in, refused).
+            "--bpm-single-solve",
+            "--recon-samples",
+            "300",
+            "--nn-samples",
+            "2000",
+            "--nn-epochs",
+            "2",
+            "--calib-study-ports",
+            "5",
+            "--loop-frames",
+            "20",
+            "--loop-dr0",
+            "16",
+            "--design-iterations",
+            "1",
+            "--design-fast",
+            "ideal",
+            "--design-refine-iterations",
+            "0",
+        ],
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in [
         "report.md",
@@ -366,16 +377,7 @@ fn paper_job_writes_its_report_and_figures() {
 #[test]
 fn paper_job_refuses_a_basis_with_more_light_out_than_in() {
     let dir = scratch("paper-broken-basis");
-    let out = lantern(&[
-        "paper",
-        "--out",
-        dir.to_str().unwrap(),
-        "--bpm-dx-um",
-        "4",
-        "--bpm-dz-um",
-        "500",
-        "--no-cache",
-    ]);
+    let out = coarse_paper(&dir, &[]);
     assert_eq!(out.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&out.stderr);
     let error = stderr

@@ -3,6 +3,7 @@
 //! the fast and the full level; the fast level steers well when it ranks their Cramer-Rao bounds as
 //! the full one does (Spearman's rho) and couples the same light (throughput).
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use clap::Args;
@@ -78,10 +79,12 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
     let cache = args.cache.dir();
     let table_path = args.out.join("levels.csv");
-    let mut table = String::from("source,")
+    let header = String::from("source,")
         + &names.join(",")
         + ",fast_crb_rad,fast_throughput,full_crb_rad,full_throughput,status\n";
-    write_text(&table_path, &table)?;
+    let io = |e| CliError::io(&table_path, e);
+    let mut table = std::fs::File::create(&table_path).map_err(io)?;
+    table.write_all(header.as_bytes()).map_err(io)?;
     let bar = progress_bar("design levels", 2 * points.len() as u64);
     let mut scored = Vec::with_capacity(points.len());
     for (source, u) in points {
@@ -100,8 +103,7 @@ pub fn levels(args: &LevelsArgs) -> Result<(), CliError> {
             full,
         };
         // Row by row, so that a long run shows (and keeps) what it has measured.
-        table += &table_row(&s);
-        write_text(&table_path, &table)?;
+        table.write_all(table_row(&s).as_bytes()).map_err(io)?;
         scored.push(s);
     }
     bar.finish_and_clear();
