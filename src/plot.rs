@@ -171,12 +171,19 @@ fn draw_lines(
     Ok(())
 }
 
-/// Vertical bars, one a label.
-pub fn bar_plot(path: &Path, title: &str, y_label: &str, labels: &[String], values: &[f64]) -> Result<(), CliError> {
+/// Vertical bars, one a label, with an optional dashed horizontal line (a threshold) at `line`.
+pub fn bar_plot(
+    path: &Path,
+    title: &str,
+    y_label: &str,
+    labels: &[String],
+    values: &[f64],
+    line: Option<f64>,
+) -> Result<(), CliError> {
     register_font();
     let root = BitMapBackend::new(path, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
-    let top = values.iter().copied().fold(0.0, f64::max) * 1.1;
+    let top = values.iter().copied().chain(line).fold(0.0, f64::max) * 1.1;
     let n = values.len();
     let mut chart = ChartBuilder::on(&root)
         .caption(title, (SANS, 24))
@@ -210,6 +217,16 @@ pub fn bar_plot(path: &Path, title: &str, y_label: &str, labels: &[String], valu
                 .map(|(i, &v)| Rectangle::new([(i as f64 - 0.38, 0.0), (i as f64 + 0.38, v)], color.filled())),
         )
         .map_err(|e| plot_error(path, e))?;
+    if let Some(y) = line {
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(-0.5, y), (n as f64 - 0.5, y)],
+                8,
+                5,
+                RGBColor(204, 0, 0).stroke_width(2),
+            ))
+            .map_err(|e| plot_error(path, e))?;
+    }
     root.present().map_err(|e| plot_error(path, e))
 }
 

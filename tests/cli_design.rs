@@ -375,3 +375,83 @@ fn the_reference_design_goes_through_the_port_cache() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `design tolerance` on the ideal level: 25 cases written row by row, the nominal gain the ratio
+/// of `design evaluate`'s bounds for the two designs, the f-number's case `design evaluate` at that
+/// f-number, fragility as the lowest gain says; `optimize --tolerance` puts the same into its
+/// report; a geometry without an f-number is refused.
+#[test]
+fn tolerance_scores_the_built_lanterns_against_the_reference() {
+    let dir = scratch("design-tolerance");
+    let config = dir.join("study.toml");
+    std::fs::write(&config, STUDY).unwrap();
+    let best = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/design-19port-best.toml");
+    let out = dir.join("tolerance");
+    let run = lantern(&[
+        "design",
+        "tolerance",
+        "--design",
+        best,
+        "--config",
+        config.to_str().unwrap(),
+        "--fidelity",
+        "full",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let report = json(&out.join("tolerance.json"));
+    let csv = std::fs::read_to_string(out.join("tolerance.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + 25);
+    assert!(out.join("tolerance.png").is_file());
+    let crb = |geometry: &str, extra: &[&str]| {
+        let path = dir.join("figures.json");
+        let mut args = vec!["design", "evaluate", "--geometry", geometry, "--fidelity", "full"];
+        args.extend_from_slice(extra);
+        args.extend(["--config", config.to_str().unwrap(), "--json", path.to_str().unwrap()]);
+        let out = lantern(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        json(&path)["figures"]["crb_rad"].as_f64().unwrap()
+    };
+    let paper = concat!(env!("CARGO_MANIFEST_DIR"), "/examples/paper-19port.toml");
+    let reference = crb(paper, &["--f-number", "6.5"]);
+    let nominal = crb(best, &[]);
+    let gain = report["gain"]["nominal"].as_f64().unwrap();
+    assert!(
+        (gain - reference / nominal).abs() < 1e-9 * gain,
+        "{gain} against {}",
+        reference / nominal
+    );
+    let f_plus = &report["cases"][7];
+    assert_eq!(f_plus["case"]["name"], "f-number +");
+    let f = f_plus["f_number"].as_f64().unwrap();
+    assert!((f - 6.497787670972013 * 1.02).abs() < 1e-9);
+    let at_f = crb(best, &["--f-number", &f.to_string()]);
+    assert!((f_plus["figures"]["crb_rad"].as_f64().unwrap() - at_f).abs() < 1e-9 * at_f);
+    let min = report["gain"]["min"].as_f64().unwrap();
+    assert_eq!(report["gain"]["fragile"], min < 1.5);
+    // The study's own best, with its tolerance study in the report.
+    let study = dir.join("study");
+    let run = optimize(&config, &study, &["--tolerance"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let report = json(&study.join("report.json"));
+    assert_eq!(report["tolerance"]["cases"].as_array().unwrap().len(), 25);
+    let gain = report["tolerance"]["gain"]["nominal"].as_f64().unwrap();
+    let full =
+        report["paper"]["full"]["crb_rad"].as_f64().unwrap() / report["best"]["full"]["crb_rad"].as_f64().unwrap();
+    assert!((gain - full).abs() < 1e-9 * full, "{gain} against {full}");
+    assert_refused(
+        &lantern(&[
+            "design",
+            "tolerance",
+            "--design",
+            paper,
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]),
+        &["paper-19port.toml", "expected a design"],
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

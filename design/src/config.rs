@@ -14,6 +14,7 @@ use crate::figures_of_merit::MeritSettings;
 use crate::lantern_design::LanternDesign;
 use crate::objective::ObjectiveWeights;
 use crate::search::{Method, SearchSettings};
+use crate::tolerance::ToleranceBox;
 
 /// The search, refinement and verification levels.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -94,6 +95,8 @@ pub struct DesignConfig {
     pub refine: RefineSettings,
     pub fidelity: FidelityLevels,
     pub sweep: SweepSettings,
+    /// Fabrication and alignment errors: the tolerance study's box, and the robust objective.
+    pub tolerance: ToleranceBox,
 }
 
 impl Default for DesignConfig {
@@ -108,6 +111,7 @@ impl Default for DesignConfig {
             refine: RefineSettings::default(),
             fidelity: FidelityLevels::default(),
             sweep: SweepSettings::default(),
+            tolerance: ToleranceBox::default(),
         }
     }
 }
@@ -125,6 +129,7 @@ impl DesignConfig {
             return Err(DesignError::config(origin, "[sweep] samples must be at least 1"));
         }
         config.merit.validated()?;
+        config.tolerance.validated()?;
         if config.merit.range_samples == 0 && config.objective.range != 0.0 {
             return Err(DesignError::config(
                 origin,

@@ -18,6 +18,7 @@ pub mod objective;
 pub mod search;
 pub mod study;
 pub mod sweep;
+pub mod tolerance;
 
 pub use config::DesignConfig;
 pub use design_space::{DesignSpace, FreeParameter, Parameter};
@@ -32,3 +33,4 @@ pub use objective::ObjectiveWeights;
 pub use search::{Method, SearchResult, SearchSettings, minimise};
 pub use study::{DesignStudy, Optimisation, optimise};
 pub use sweep::{Shard, latin_hypercube, merge_shards};
+pub use tolerance::{ToleranceBox, ToleranceCase, ToleranceReport, tolerance_study};

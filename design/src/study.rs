@@ -14,6 +14,7 @@ use crate::figures_of_merit::{FiguresOfMerit, MeritSettings, figures_of_merit};
 use crate::lantern_design::LanternDesign;
 use crate::objective::{INFEASIBLE, ObjectiveWeights};
 use crate::search::{SearchResult, SearchSettings, minimise};
+use crate::tolerance::ToleranceCase;
 
 /// Everything an evaluation needs.
 #[derive(Debug, Clone)]
@@ -24,6 +25,10 @@ pub struct DesignStudy {
     pub pupil_pixels: usize,
     /// Throughput of the reference design at the search level (the objective's floor).
     pub reference_throughput: f64,
+    /// The built lanterns the objective averages over (the config's `[tolerance]`): the
+    /// nominal design alone, or with joint draws of its errors for a robust search.
+    pub cases: Vec<ToleranceCase>,
+    pub tolerances: crate::tolerance::ToleranceBox,
 }
 
 impl DesignStudy {
@@ -36,6 +41,8 @@ impl DesignStudy {
             weights: config.objective,
             pupil_pixels: config.pupil_pixels,
             reference_throughput: 0.0,
+            cases: config.tolerance.robust_cases(),
+            tolerances: config.tolerance,
         })
     }
 
@@ -58,6 +65,60 @@ impl DesignStudy {
         figures_of_merit(&model, &self.merit)
     }
 
+    /// The figures of the design at `u` in each of the study's cases (the nominal first), its
+    /// beam-propagated ports taken from and kept in `cache_dir` when given.
+    pub fn case_figures(
+        &self,
+        u: &[f64],
+        fidelity: &Fidelity,
+        cache_dir: Option<&std::path::Path>,
+        on_step: &(dyn Fn() + Sync),
+    ) -> Vec<Result<FiguresOfMerit>> {
+        let design = self.space.design(u);
+        self.cases
+            .iter()
+            .map(|case| {
+                let built = case.apply(&design, &self.tolerances);
+                self.figures(&built, fidelity, cache_dir, on_step)
+            })
+            .collect()
+    }
+
+    /// The objective of a design from its cases' figures: the mean over the cases, against the
+    /// study's throughput floor; infeasible when any case could not be built or scored.
+    pub fn objective(&self, cases: &[Result<FiguresOfMerit>]) -> f64 {
+        let values: Option<Vec<f64>> = cases
+            .iter()
+            .map(|f| {
+                f.as_ref()
+                    .ok()
+                    .map(|f| self.weights.value(f, self.reference_throughput))
+            })
+            .collect();
+        match values {
+            Some(v) if !v.is_empty() => v.iter().sum::<f64>() / v.len() as f64,
+            _ => INFEASIBLE,
+        }
+    }
+
+    /// The logged evaluation of the design at `u` from its cases' figures (the nominal figures
+    /// logged, the status the first failure's reason).
+    pub fn evaluation(&self, u: &[f64], cases: &[Result<FiguresOfMerit>], seconds: f64) -> Evaluation {
+        let status = match cases.iter().find_map(|f| f.as_ref().err()) {
+            None => "ok".to_string(),
+            Some(e) => e.to_string(),
+        };
+        Evaluation {
+            index: 0,
+            u: u.to_vec(),
+            values: self.space.values(u),
+            figures: cases.first().and_then(|f| f.as_ref().ok()).copied(),
+            objective: self.objective(cases),
+            seconds,
+            status,
+        }
+    }
+
     /// Evaluates the design at `u`, its beam-propagated ports taken from and kept in `cache_dir`
     /// when given: a design that cannot be built is logged with its reason and the infeasible
     /// objective, never an error.
@@ -69,24 +130,8 @@ impl DesignStudy {
         on_step: &(dyn Fn() + Sync),
     ) -> Evaluation {
         let start = Instant::now();
-        let design = self.space.design(u);
-        let (figures, objective, status) = match self.figures(&design, fidelity, cache_dir, on_step) {
-            Ok(f) => (
-                Some(f),
-                self.weights.value(&f, self.reference_throughput),
-                "ok".to_string(),
-            ),
-            Err(e) => (None, INFEASIBLE, e.to_string()),
-        };
-        Evaluation {
-            index: 0,
-            u: u.to_vec(),
-            values: self.space.values(u),
-            figures,
-            objective,
-            seconds: start.elapsed().as_secs_f64(),
-            status,
-        }
+        let cases = self.case_figures(u, fidelity, cache_dir, on_step);
+        self.evaluation(u, &cases, start.elapsed().as_secs_f64())
     }
 }
 

@@ -1,4 +1,4 @@
-//! `lantern design optimize | evaluate | sweep | merge | levels`: lantern design search on the figures of
+//! `lantern design optimize | evaluate | sweep | merge | levels | tolerance`: lantern design search on the figures of
 //! merit of `lantern-design`, with its report, plots and batch shards.
 
 use std::path::{Path, PathBuf};
@@ -36,6 +36,9 @@ pub enum DesignCommand {
     /// Score the same designs at the fast and the full level: does the fast level rank their
     /// Cramer-Rao bounds as the full one does? Writes levels.csv, levels.json, levels.png.
     Levels(super::design_levels::LevelsArgs),
+    /// How a design's CRB gain over the config's reference holds under fabrication and alignment
+    /// errors (the config's `[tolerance]` box); writes tolerance.csv, tolerance.json, tolerance.png.
+    Tolerance(super::design_tolerance::ToleranceArgs),
 }
 
 #[derive(Args)]
@@ -54,6 +57,10 @@ pub struct OptimizeArgs {
     /// Skip the full-fidelity verification (report.json holds null there).
     #[arg(long)]
     pub skip_full: bool,
+    /// Then the best design's tolerance study on the full level (the config's `[tolerance]`
+    /// box: 25 cases, 22 of them a beam propagation each), into report.json and tolerance.*.
+    #[arg(long, conflicts_with = "skip_full")]
+    pub tolerance: bool,
     /// The port cache, for the paper's design on every level and the best on the full one.
     #[command(flatten)]
     pub cache: PortCacheArgs,
@@ -136,6 +143,7 @@ pub fn run(command: &DesignCommand) -> Result<(), CliError> {
                 args.resume,
                 args.iterations,
                 !args.skip_full,
+                args.tolerance,
                 cache.as_deref(),
             )?;
             println!(
@@ -151,6 +159,7 @@ pub fn run(command: &DesignCommand) -> Result<(), CliError> {
         DesignCommand::Sweep(args) => sweep(args),
         DesignCommand::Merge(args) => merge(args),
         DesignCommand::Levels(args) => super::design_levels::levels(args),
+        DesignCommand::Tolerance(args) => super::design_tolerance::tolerance(args),
     }
 }
 
@@ -165,16 +174,18 @@ fn study(
 ) -> Result<(DesignStudy, Evaluation), CliError> {
     let mut study = DesignStudy::from_config(config, origin)?;
     let u0 = study.space.base_coordinates();
-    let reference = study.evaluate(&u0, fidelity, cache, &|| {});
-    let Some(figures) = reference.figures else {
-        return Err(CliError::Usage(format!(
-            "{origin}: the base design cannot be evaluated: {}",
-            reference.status
-        )));
-    };
-    study.reference_throughput = figures.throughput;
-    let objective = study.weights.value(&figures, figures.throughput);
-    Ok((study, Evaluation { objective, ..reference }))
+    let started = std::time::Instant::now();
+    let cases = study.case_figures(&u0, fidelity, cache, &|| {});
+    match cases.iter().find_map(|f| f.as_ref().err()) {
+        Some(e) => {
+            return Err(CliError::Usage(format!(
+                "{origin}: the base design cannot be evaluated: {e}"
+            )));
+        }
+        None => study.reference_throughput = cases[0].as_ref().map_or(0.0, |f| f.throughput),
+    }
+    let reference = study.evaluation(&u0, &cases, started.elapsed().as_secs_f64());
+    Ok((study, reference))
 }
 
 /// The figures of a design at the full level, with a progress bar over the BPM steps; its lantern
@@ -219,6 +230,7 @@ pub fn optimize(
     resume: bool,
     iterations: Option<u64>,
     verify_full: bool,
+    tolerance: bool,
     cache: Option<&Path>,
 ) -> Result<serde_json::Value, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
@@ -336,6 +348,13 @@ pub fn optimize(
         .map(|(n, v)| (n.clone(), json!(v)))
         .collect();
     let quantum_limit_rad = quantum_limit(&config.design, config.pupil_pixels, config.merit.photons)?;
+    let tolerance = match (&study_full, paper_full) {
+        (Some(s), Some(paper)) if tolerance => {
+            let report = super::design_tolerance::run(s, paper, &best_design, &config.fidelity.full, cache, out)?;
+            serde_json::to_value(report).expect("the tolerance report serialises")
+        }
+        _ => serde_json::Value::Null,
+    };
     let report = json!({
         "quantum_limit_rad": quantum_limit_rad,
         "paper": {"fast": figures_json(study, &paper_fast), "refine": refine_json["paper"], "full": full_json(paper_full)},
@@ -347,6 +366,7 @@ pub fn optimize(
         "objective_weights": config.objective,
         "search": search_stats(&search, &first),
         "refine": {"stats": refine_json["stats"], "fidelity": refine_json["fidelity"]},
+        "tolerance": tolerance,
         "files": ["best.toml", "best_design.toml", "evaluations.csv", "convergence.png", "layouts.png",
             "paper_full_model.npz", "best_full_model.npz", "evaluations_refine.csv", "convergence_refine.png"],
     });

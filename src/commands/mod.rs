@@ -7,6 +7,7 @@ pub mod calib;
 pub mod closed_loop;
 pub mod design;
 pub mod design_levels;
+pub mod design_tolerance;
 pub mod model;
 pub mod nn;
 pub mod ports;

@@ -28,6 +28,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         false,
         ctx.design_iterations,
         true,
+        false,
         ctx.cache_dir.as_deref(),
     )?;
     let cell = |design: &str, level: &str, key: &str| report[design][level][key].as_f64().unwrap_or(f64::NAN);

@@ -50,6 +50,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         "fraction of the entering power",
         &labels,
         &y,
+        None,
     )?;
 
     // The field each port responds to: b~_p = sum_k conj(A_pk) b_k, so that v_p = <b~_p, E>.
