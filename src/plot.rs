@@ -321,3 +321,97 @@ pub fn image_grid(path: &Path, title: &str, images: &[Image], columns: usize) ->
     }
     root.present().map_err(|e| plot_error(path, e))
 }
+
+/// One panel of a heat map: `values` row-major `[rows][columns]` (the first row drawn at the
+/// top), a label per cell drawn over it.
+pub struct HeatPanel {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub columns: Vec<String>,
+    pub rows: Vec<String>,
+    pub values: Vec<f64>,
+    pub cell_labels: Vec<String>,
+}
+
+/// Heat maps of signed values on a diverging scale (red below 0, white at 0, blue above; the
+/// scale's end the largest `|value|` over every panel, at least `min_scale`), `columns` panels wide.
+pub fn heat_panels(
+    path: &Path,
+    title: &str,
+    panels: &[HeatPanel],
+    columns: usize,
+    min_scale: f64,
+) -> Result<(), CliError> {
+    register_font();
+    let columns = columns.clamp(1, panels.len().max(1));
+    let grid_rows = panels.len().div_ceil(columns).max(1);
+    let root = BitMapBackend::new(path, ((columns * 460) as u32, (grid_rows * 340 + 40) as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| plot_error(path, e))?;
+    let root = root.titled(title, (SANS, 20)).map_err(|e| plot_error(path, e))?;
+    let scale = panels
+        .iter()
+        .flat_map(|p| p.values.iter())
+        .filter(|v| v.is_finite())
+        .fold(min_scale, |m, v| m.max(v.abs()));
+    let colour = |v: f64| {
+        if !v.is_finite() {
+            return RGBColor(200, 200, 200);
+        }
+        let t = (v / scale).clamp(-1.0, 1.0);
+        let fade = |c: u8| (255.0 - (255.0 - c as f64) * t.abs()).round() as u8;
+        if t < 0.0 {
+            RGBColor(fade(202), fade(0), fade(32))
+        } else {
+            RGBColor(fade(5), fade(113), fade(176))
+        }
+    };
+    for (panel, area) in panels.iter().zip(root.split_evenly((grid_rows, columns)).iter()) {
+        let (nx, ny) = (panel.columns.len(), panel.rows.len());
+        let mut chart = ChartBuilder::on(area)
+            .caption(&panel.title, (SANS, 16))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-0.5..(nx as f64 - 0.5), -0.5..(ny as f64 - 0.5))
+            .map_err(|e| plot_error(path, e))?;
+        let label = |labels: &[String], v: f64| {
+            let i = v.round();
+            if (v - i).abs() < 1e-6 && i >= 0.0 {
+                labels.get(i as usize).cloned().unwrap_or_default()
+            } else {
+                String::new()
+            }
+        };
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_labels(nx)
+            .y_labels(ny)
+            .x_label_formatter(&|v| label(&panel.columns, *v))
+            .y_label_formatter(&|v| label(&panel.rows, ny as f64 - 1.0 - *v))
+            .x_desc(panel.x_label.as_str())
+            .y_desc(panel.y_label.as_str())
+            .label_style((SANS, 13))
+            .draw()
+            .map_err(|e| plot_error(path, e))?;
+        let cell = |k: usize| ((k % nx) as f64, (ny - 1 - k / nx) as f64);
+        chart
+            .draw_series(panel.values.iter().enumerate().map(|(k, &v)| {
+                let (x, y) = cell(k);
+                Rectangle::new([(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)], colour(v).filled())
+            }))
+            .map_err(|e| plot_error(path, e))?;
+        let text = TextStyle::from((SANS, 13).into_font()).pos(plotters::style::text_anchor::Pos::new(
+            plotters::style::text_anchor::HPos::Center,
+            plotters::style::text_anchor::VPos::Center,
+        ));
+        chart
+            .draw_series(panel.cell_labels.iter().enumerate().map(|(k, s)| {
+                let (x, y) = cell(k);
+                Text::new(s.clone(), (x, y), text.clone())
+            }))
+            .map_err(|e| plot_error(path, e))?;
+    }
+    root.present().map_err(|e| plot_error(path, e))
+}

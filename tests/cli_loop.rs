@@ -1,5 +1,6 @@
 //! End to end through the binary: `lantern loop` on a small scenario with the command line's
-//! overrides (`--dr0`, `--r0-wavelength-m`, `--frames`, `--lantern-photons`, `--model`, `--net`),
+//! overrides (`--dr0`, `--r0-wavelength-m`, `--frames`, `--lantern-photons`, `--model`, `--net`,
+//! `--seeds` with lists of photon levels),
 //! its summary.json, and a bad scenario refused in one line.
 
 mod common;
@@ -188,5 +189,93 @@ fn the_loop_does_not_depend_on_the_thread_count() {
     assert!(one.0.lines().count() > 30, "{}", one.0);
     assert_eq!(one.1.len(), 3);
     assert_eq!(one, two, "the loop differs between 1 and 2 threads");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `--seeds` and `--lantern-photons` lists run the whole matrix: matrix.csv's differences are the
+/// eventual Strehls recomputed from strehl.csv (the mean of the last 40 % of a short run), the
+/// pyramid alone is the same at every lantern photon level (it does not see the lantern) and
+/// differs between seeds, summary.json counts what the CSV holds; a photon level of 0 is refused.
+#[test]
+fn seeds_and_photon_levels_run_the_whole_matrix() {
+    let dir = scratch("loop-matrix");
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let out = dir.join("out");
+    let args = |photons: &str| {
+        vec![
+            "loop".to_string(),
+            "--config".into(),
+            config.to_str().unwrap().into(),
+            "--out".into(),
+            out.to_str().unwrap().into(),
+            "--configs".into(),
+            "single,linear".into(),
+            "--frames".into(),
+            "30".into(),
+            "--dr0".into(),
+            "4,8".into(),
+            "--seeds".into(),
+            "1,2".into(),
+            "--lantern-photons".into(),
+            photons.into(),
+        ]
+    };
+    let run = |photons: &str| {
+        let a = args(photons);
+        lantern(&a.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let printed = succeeds(run("inf,200"));
+    assert!(printed.contains("matrix (2 seeds x 2 photon levels)"), "{printed}");
+    // strehl.csv: frame,config,d_over_r0,seed,lantern_photons,strehl
+    let mut series: std::collections::BTreeMap<(String, String, String, String), Vec<f64>> = Default::default();
+    for line in std::fs::read_to_string(out.join("strehl.csv")).unwrap().lines().skip(1) {
+        let f: Vec<&str> = line.split(',').collect();
+        let key = (f[1].to_string(), f[2].to_string(), f[3].to_string(), f[4].to_string());
+        series.entry(key).or_default().push(f[5].parse().unwrap());
+    }
+    assert_eq!(series.len(), 2 * 2 * 2 * 2, "configs x D/r0 x seeds x photon levels");
+    let eventual = |s: &[f64]| s[s.len() - 12..].iter().sum::<f64>() / 12.0;
+    let key = |c: &str, d: &str, seed: &str, p: &str| (c.to_string(), d.to_string(), seed.to_string(), p.to_string());
+    for d in ["4", "8"] {
+        for seed in ["1", "2"] {
+            assert_eq!(
+                series[&key("single", d, seed, "inf")],
+                series[&key("single", d, seed, "200")]
+            );
+        }
+        assert_ne!(
+            series[&key("single", d, "1", "inf")],
+            series[&key("single", d, "2", "inf")]
+        );
+        assert_ne!(
+            series[&key("linear", d, "1", "inf")],
+            series[&key("linear", d, "1", "200")],
+            "photon noise"
+        );
+    }
+    let matrix = std::fs::read_to_string(out.join("matrix.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = matrix.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), 2 * 2 * 2, "one linear run a seed, photon level and D/r0");
+    let mut below = 0;
+    for r in &rows {
+        // config,seed,lantern_photons,d_over_r0,eventual,single,difference,tripped_at
+        let (lin, single) = (
+            &series[&key("linear", r[3], r[1], r[2])],
+            &series[&key("single", r[3], r[1], r[2])],
+        );
+        let difference: f64 = r[6].parse().unwrap();
+        assert!((difference - (eventual(lin) - eventual(single))).abs() < 1e-5, "{r:?}");
+        below += usize::from(difference < -0.005);
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["matrix"]["cells"], 8);
+    assert_eq!(summary["matrix"]["below_single"], below);
+    assert_eq!(summary["runs"].as_array().unwrap().len(), 16);
+    assert!(out.join("matrix.png").is_file());
+    let refused = run("inf,0");
+    assert_eq!(refused.status.code(), Some(2), "a clap usage error");
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("expected photons per frame > 0, or inf"));
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -307,6 +307,8 @@ fn paper_job_writes_its_report_and_figures() {
     assert!(report.contains("## Closed loop") && report.contains("![Eventual Strehl](loop/eventual_strehl.png)"));
     for f in [
         "loop/strehl.csv",
+        "loop/matrix.csv",
+        "loop/matrix.png",
         "loop/summary.json",
         "loop/strehl_vs_time.png",
         "loop/eventual_strehl.png",

@@ -54,21 +54,46 @@ pub struct LoopArgs {
     /// Network weights for `nn` (and the gradient solver's warm start), instead of the scenario's.
     #[arg(long)]
     pub net: Option<PathBuf>,
-    /// Seed of the turbulence (one stream per D/r0) and of the gradient solver's starts.
+    /// Seed of the turbulence (one stream per D/r0) and of the lantern's photon draws.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
-    /// Photons per frame into the lantern (Poisson noise on its ports; default: the scenario's, noise free).
-    #[arg(long)]
-    pub lantern_photons: Option<f64>,
+    /// Several seeds, each a full run of every D/r0 and configuration (the matrix in matrix.csv).
+    #[arg(long, value_delimiter = ',', conflicts_with = "seed")]
+    pub seeds: Option<Vec<u64>>,
+    /// Photons per frame into the lantern (Poisson noise on its ports), or a list of levels, `inf`
+    /// for noise free (e.g. `inf,1000,200,50`; default: the scenario's, noise free).
+    #[arg(long, value_delimiter = ',', value_parser = parse_photons)]
+    pub lantern_photons: Option<Vec<PhotonLevel>>,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
+}
+
+/// Photons per frame into the lantern; `None`: noise free.
+pub type PhotonLevel = Option<f64>;
+
+/// `--lantern-photons`: a count > 0, or `inf` (noise free).
+fn parse_photons(s: &str) -> Result<PhotonLevel, String> {
+    match s.trim() {
+        "inf" => Ok(None),
+        t => match t.parse::<f64>() {
+            Ok(p) if p.is_finite() && p > 0.0 => Ok(Some(p)),
+            _ => Err(format!("`{s}`: expected photons per frame > 0, or inf (noise free)")),
+        },
+    }
+}
+
+/// `inf` or the count, as the tables write a photon level.
+pub fn photons_label(p: PhotonLevel) -> String {
+    p.map_or("inf".into(), |p| format!("{p}"))
 }
 
 /// One finished run.
 pub struct RunSummary {
     pub config: String,
     pub d_over_r0: f64,
+    pub seed: u64,
+    pub lantern_photons: PhotonLevel,
     pub run: LoopRun,
 }
 
@@ -80,7 +105,7 @@ pub struct LoopStudy {
 }
 
 impl LoopStudy {
-    /// Eventual Strehl of `config` at `d_over_r0`.
+    /// Eventual Strehl of `config` at `d_over_r0`, with the first seed and photon level.
     pub fn eventual(&self, config: &str, d_over_r0: f64) -> Option<f64> {
         self.runs
             .iter()
@@ -115,14 +140,22 @@ pub fn scenario_lantern(scenario: &Scenario, model: Option<&Path>) -> Result<Lan
     }
 }
 
-/// Runs the study of `scenario` for `configs`, the lantern `model` with an optional `network`.
+/// Runs the study of `scenario` for `configs`, the lantern `model` with an optional `network`:
+/// every D/r0 and configuration for each seed (its turbulence and photon draws) and each lantern
+/// photon level, the pyramid calibrated once.
 pub fn study(
     scenario: &Scenario,
     model: LanternModel,
     network: Option<&NeuralReconstructor>,
     configs: &[String],
-    seed: u64,
+    seeds: &[u64],
+    photon_levels: &[PhotonLevel],
 ) -> Result<LoopStudy, CliError> {
+    if seeds.is_empty() || photon_levels.is_empty() {
+        return Err(CliError::Usage(
+            "--seeds and --lantern-photons need at least one value".into(),
+        ));
+    }
     for c in configs {
         if !CONFIGURATIONS.contains(&c.as_str()) {
             return Err(CliError::Usage(format!(
@@ -149,49 +182,70 @@ pub fn study(
     calibration.finish_and_clear();
     let calibration_s = started.elapsed().as_secs_f64();
     let signals = pyramid.n_signals();
-    let mut lantern = LanternWfs::new(model, &pupil, &dm)?.with_flux_normalisation(scenario.lantern.normalise_flux);
-    if let Some(photons) = scenario.lantern.photons {
-        lantern = lantern.with_photon_noise(photons, stream_seed(seed, "lantern photons"))?;
-    }
+    let lantern = LanternWfs::new(model, &pupil, &dm)?.with_flux_normalisation(scenario.lantern.normalise_flux);
     let ncpa = scenario.ncpa.phase(&pupil)?;
-    let system = AoSystem::new(pupil, dm, pyramid, pyramid_reconstructor, lantern, ncpa)?;
     // In the loop the lantern also sees the pyramid's high-order residual, which no sensed-mode
-    // screen fits: the misfit is never zero, and extra starts would be tried on every frame.
+    // screen fits: the misfit is never zero, and extra starts would be tried on every frame (so
+    // no seed reaches the reconstructors).
     let methods = Methods {
         starts: 0,
-        seed,
+        seed: seeds[0],
         network,
         gs: GsArgs::default(),
     };
-    with_reconstructors(system.lantern.model(), methods, |reconstructors| {
+    let cells: Vec<(u64, PhotonLevel)> = seeds
+        .iter()
+        .flat_map(|&s| photon_levels.iter().map(move |&p| (s, p)))
+        .collect();
+    let jobs: Vec<(f64, &String)> = scenario
+        .turbulence
+        .d_over_r0
+        .iter()
+        .flat_map(|&d| configs.iter().map(move |c| (d, c)))
+        .collect();
+    let frames = scenario.control.frames as u64;
+    let progress = progress_bar("closed loop", frames * (jobs.len() * cells.len()) as u64);
+    with_reconstructors(lantern.model(), methods, |reconstructors| {
         let pick =
             |name: &str| -> Option<&dyn Reconstructor> { reconstructors.iter().copied().find(|r| r.name() == name) };
-        let jobs: Vec<(f64, &String)> = scenario
-            .turbulence
-            .d_over_r0
-            .iter()
-            .flat_map(|&d| configs.iter().map(move |c| (d, c)))
-            .collect();
-        let frames = scenario.control.frames as u64;
-        let progress = progress_bar("closed loop", frames * jobs.len() as u64);
-        let runs = jobs
-            .par_iter()
-            .map(|&(d_over_r0, name)| {
-                let config = match name.as_str() {
-                    "single" => Configuration::Single,
-                    other => Configuration::Multi(pick(other).expect("every configuration has a reconstructor")),
-                };
-                let spec = scenario.turbulence.screen(&scenario.telescope, d_over_r0)?;
-                let screen =
-                    InfinitePhaseScreen::new(&spec, stream_seed(seed, &format!("turbulence D/r0 = {d_over_r0}")))?;
-                let run = system.run(screen, config, &scenario.control, &|| progress.inc(1))?;
-                Ok(RunSummary {
-                    config: name.clone(),
-                    d_over_r0,
-                    run,
+        let mut runs = Vec::with_capacity(jobs.len() * cells.len());
+        // One system a seed and photon level (the optics shared, the lantern's draws its own);
+        // within it every D/r0 and configuration in parallel.
+        for &(seed, photons) in &cells {
+            let mut cell_lantern = lantern.clone();
+            if let Some(p) = photons {
+                cell_lantern = cell_lantern.with_photon_noise(p, stream_seed(seed, "lantern photons"))?;
+            }
+            let system = AoSystem::new(
+                pupil.clone(),
+                dm.clone(),
+                ModulatedPyramid::new(&pupil, scenario.pyramid)?,
+                pyramid_reconstructor.clone(),
+                cell_lantern,
+                ncpa.clone(),
+            )?;
+            let cell_runs = jobs
+                .par_iter()
+                .map(|&(d_over_r0, name)| {
+                    let config = match name.as_str() {
+                        "single" => Configuration::Single,
+                        other => Configuration::Multi(pick(other).expect("every configuration has a reconstructor")),
+                    };
+                    let spec = scenario.turbulence.screen(&scenario.telescope, d_over_r0)?;
+                    let screen =
+                        InfinitePhaseScreen::new(&spec, stream_seed(seed, &format!("turbulence D/r0 = {d_over_r0}")))?;
+                    let run = system.run(screen, config, &scenario.control, &|| progress.inc(1))?;
+                    Ok(RunSummary {
+                        config: name.clone(),
+                        d_over_r0,
+                        seed,
+                        lantern_photons: photons,
+                        run,
+                    })
                 })
-            })
-            .collect::<Result<Vec<_>, lantern_loop::LoopError>>()?;
+                .collect::<Result<Vec<_>, lantern_loop::LoopError>>()?;
+            runs.extend(cell_runs);
+        }
         progress.finish_and_clear();
         Ok(LoopStudy {
             runs,
@@ -201,13 +255,15 @@ pub fn study(
     })
 }
 
-/// Writes `strehl.csv`, `summary.json`, `strehl_vs_time.png` and `eventual_strehl.png`.
+/// Writes `strehl.csv`, `matrix.csv`, `summary.json`, `strehl_vs_time.png`,
+/// `eventual_strehl.png` and `matrix.png`.
 pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &LoopStudy) -> Result<(), CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
-    let mut csv = String::from("frame,config,d_over_r0,strehl\n");
+    let mut csv = String::from("frame,config,d_over_r0,seed,lantern_photons,strehl\n");
     for r in &study.runs {
+        let photons = photons_label(r.lantern_photons);
         for (frame, s) in r.run.strehl.iter().enumerate() {
-            csv += &format!("{frame},{},{},{s:.6}\n", r.config, r.d_over_r0);
+            csv += &format!("{frame},{},{},{},{photons},{s:.6}\n", r.config, r.d_over_r0, r.seed);
         }
     }
     let path = out.join("strehl.csv");
@@ -219,6 +275,8 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
             json!({
                 "config": r.config,
                 "d_over_r0": r.d_over_r0,
+                "seed": r.seed,
+                "lantern_photons": r.lantern_photons,
                 "d_over_r0_at_sensing": scenario.turbulence.d_over_r0_at_sensing(&scenario.telescope, r.d_over_r0).ok(),
                 "eventual_strehl": eventual_strehl(&r.run.strehl),
                 "frames": r.run.strehl.len(),
@@ -229,8 +287,12 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
         })
         .collect();
     let ms = study.stage_ms();
+    let cells = super::loop_matrix::cells(study);
+    super::loop_matrix::write_csv(&out.join("matrix.csv"), &cells)?;
+    super::loop_matrix::plot(&out.join("matrix.png"), scenario, configs, &cells)?;
     let summary = json!({
         "runs": runs,
+        "matrix": super::loop_matrix::summary(&cells),
         "ms_per_frame": {
             "turbulence": ms.turbulence, "dm": ms.dm, "pyramid": ms.pyramid, "lantern": ms.lantern,
             "reconstruction": ms.reconstruction, "strehl": ms.strehl, "total": ms.total(),
@@ -287,9 +349,26 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
             )
         })
         .collect();
+    // With several seeds or photon levels, the time series and the eventual Strehls plotted are
+    // the first's; matrix.png holds them all.
+    let first = match study.runs.first() {
+        Some(r)
+            if study
+                .runs
+                .iter()
+                .any(|o| o.seed != r.seed || o.lantern_photons != r.lantern_photons) =>
+        {
+            format!(
+                " (seed {}, lantern photons {})",
+                r.seed,
+                photons_label(r.lantern_photons)
+            )
+        }
+        _ => String::new(),
+    };
     line_panels(
         &out.join("strehl_vs_time.png"),
-        "Strehl at the lantern's entrance",
+        &format!("Strehl at the lantern's entrance{first}"),
         &panels,
         2,
         PanelStyle::Legend,
@@ -310,7 +389,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
     line_plot(
         &out.join("eventual_strehl.png"),
         &LineAxes {
-            title: "Eventual Strehl (mean of the last 400 frames)",
+            title: &format!("Eventual Strehl (mean of the last 400 frames){first}"),
             x_label: &x_label,
             y_label: "Strehl",
             log_y: false,
@@ -340,8 +419,9 @@ pub fn scenario_with(args: &LoopArgs) -> Result<Scenario, CliError> {
     if let Some(w) = args.r0_wavelength_m {
         scenario.turbulence.r0_wavelength_m = w;
     }
-    if let Some(p) = args.lantern_photons {
-        scenario.lantern.photons = Some(p);
+    // The first level is the scenario's (recorded in summary.json's scenario).
+    if let Some(&p) = args.lantern_photons.as_ref().and_then(|l| l.first()) {
+        scenario.lantern.photons = p;
     }
     if let Some(f) = args.frames {
         scenario.control.frames = f;
@@ -364,8 +444,16 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
     let model = scenario_lantern(&scenario, args.model.as_deref())?;
     let net_path = args.net.clone().or_else(|| scenario.lantern.network.clone());
     let network = load_optional_network(net_path.as_deref(), &model)?;
-    let study = study(&scenario, model, network.as_ref(), &args.configs, args.seed)?;
+    let seeds = args.seeds.clone().unwrap_or_else(|| vec![args.seed]);
+    let photons = args
+        .lantern_photons
+        .clone()
+        .unwrap_or_else(|| vec![scenario.lantern.photons]);
+    let study = study(&scenario, model, network.as_ref(), &args.configs, &seeds, &photons)?;
     write_study(&args.out, &scenario, &args.configs, &study)?;
+    if seeds.len() * photons.len() > 1 {
+        println!("seed {}, lantern photons {}:", seeds[0], photons_label(photons[0]));
+    }
     for d in &scenario.turbulence.d_over_r0 {
         let row: Vec<String> = args
             .configs
@@ -385,6 +473,18 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
         ms.reconstruction,
         ms.strehl,
         study.calibration_s
+    );
+    let matrix = super::loop_matrix::summary(&super::loop_matrix::cells(&study));
+    println!(
+        "matrix ({} seeds x {} photon levels): {} of {} multi-WFS runs end more than {} below the pyramid alone \
+         (worst {}), {} with a guard trip (matrix.csv, matrix.png)",
+        seeds.len(),
+        photons.len(),
+        matrix["below_single"],
+        matrix["compared_with_single"],
+        super::loop_matrix::LOSS_TOLERANCE,
+        matrix["worst_difference"],
+        matrix["with_guard_trip"]
     );
     println!("wrote {}", args.out.display());
     Ok(())

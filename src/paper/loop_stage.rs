@@ -19,7 +19,14 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let model = load_model(&ctx.file("lantern_model.npz"))?;
     let network = NeuralReconstructor::load(&ctx.file("nn_ideal.npz"))?;
     let configs: Vec<String> = CONFIGURATIONS.iter().map(|c| c.to_string()).collect();
-    let result = study(&scenario, model, Some(&network), &configs, ctx.seed)?;
+    let result = study(
+        &scenario,
+        model,
+        Some(&network),
+        &configs,
+        &[ctx.seed],
+        &[scenario.lantern.photons],
+    )?;
     let dir = ctx.file("loop");
     write_study(&dir, &scenario, &configs, &result)?;
     let mut table = format!(
@@ -52,7 +59,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
          ![Strehl against time](loop/strehl_vs_time.png)\n\n![Eventual Strehl](loop/eventual_strehl.png)\n\n\
          Per frame (all runs, in parallel on every core): {:.2} ms, of which pyramid {:.2}, DM {:.2}, \
          reconstruction {:.2}, turbulence {:.2}, lantern {:.2}, Strehl {:.2}; the pyramid's interaction matrix \
-         ({} modes, {} signals) took {:.1} s. Files: `loop/strehl.csv`, `loop/summary.json`.\n",
+         ({} modes, {} signals) took {:.1} s. Files: `loop/strehl.csv`, `loop/matrix.csv` (each configuration against the pyramid alone), `loop/summary.json`.\n",
         ms.total(),
         ms.pyramid,
         ms.dm,
