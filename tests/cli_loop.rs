@@ -274,6 +274,7 @@ fn seeds_and_photon_levels_run_the_whole_matrix() {
     assert_eq!(summary["matrix"]["below_single"], below);
     assert_eq!(summary["runs"].as_array().unwrap().len(), 16);
     assert!(out.join("matrix.png").is_file());
+    assert_refused(&run("200,200"), &["photon level is repeated"]);
     let refused = run("inf,0");
     assert_eq!(refused.status.code(), Some(2), "a clap usage error");
     assert!(String::from_utf8_lossy(&refused.stderr).contains("expected photons per frame > 0, or inf"));

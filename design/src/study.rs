@@ -25,6 +25,9 @@ pub struct DesignStudy {
     pub pupil_pixels: usize,
     /// Throughput of the reference design at the search level (the objective's floor).
     pub reference_throughput: f64,
+    /// The reference design's throughput in each of `cases` (the robust objective compares each
+    /// built lantern with the reference built the same way); empty: `reference_throughput`.
+    pub case_reference_throughputs: Vec<f64>,
     /// The built lanterns the objective averages over (the config's `[tolerance]`): the
     /// nominal design alone, or with joint draws of its errors for a robust search.
     pub cases: Vec<ToleranceCase>,
@@ -41,6 +44,7 @@ impl DesignStudy {
             weights: config.objective,
             pupil_pixels: config.pupil_pixels,
             reference_throughput: 0.0,
+            case_reference_throughputs: Vec::new(),
             cases: config.tolerance.robust_cases(),
             tolerances: config.tolerance,
         })
@@ -84,16 +88,20 @@ impl DesignStudy {
             .collect()
     }
 
-    /// The objective of a design from its cases' figures: the mean over the cases, against the
-    /// study's throughput floor; infeasible when any case could not be built or scored.
+    /// The objective of a design from its cases' figures: the mean over the cases, each against
+    /// the throughput floor of the reference built with the same errors; infeasible when any case
+    /// could not be built or scored.
     pub fn objective(&self, cases: &[Result<FiguresOfMerit>]) -> f64 {
+        let floor = |k: usize| {
+            self.case_reference_throughputs
+                .get(k)
+                .copied()
+                .unwrap_or(self.reference_throughput)
+        };
         let values: Option<Vec<f64>> = cases
             .iter()
-            .map(|f| {
-                f.as_ref()
-                    .ok()
-                    .map(|f| self.weights.value(f, self.reference_throughput))
-            })
+            .enumerate()
+            .map(|(k, f)| f.as_ref().ok().map(|f| self.weights.value(f, floor(k))))
             .collect();
         match values {
             Some(v) if !v.is_empty() => v.iter().sum::<f64>() / v.len() as f64,

@@ -81,24 +81,23 @@ impl ToleranceCase {
         }
     }
 
-    /// `design` built with these errors in `tolerances`: length and core radius scaled, the last
-    /// ring rotated, the f-number scaled.
+    /// `design` built with these errors in `tolerances`: length and core radius scaled, the
+    /// outermost ring rotated, the f-number scaled.
     pub fn apply(&self, design: &LanternDesign, tolerances: &ToleranceBox) -> LanternDesign {
         let mut built = design.clone();
         built.length_um *= 1.0 + self.length * tolerances.length_fraction;
         built.core_radius_um *= 1.0 + self.core_radius * tolerances.core_radius_fraction;
-        if let Some(outer) = built.rings.last_mut() {
-            outer.angle_deg += self.outer_ring * tolerances.outer_ring_deg;
+        if let Some(k) = outer_ring(&built) {
+            built.rings[k].angle_deg += self.outer_ring * tolerances.outer_ring_deg;
         }
         built.f_number *= 1.0 + self.f_number * tolerances.f_number_fraction;
         built
     }
+}
 
-    /// Whether it changes the fibre (and so needs a beam propagation of its own), not only the
-    /// injected beam.
-    pub fn changes_fibre(&self) -> bool {
-        self.length != 0.0 || self.core_radius != 0.0 || self.outer_ring != 0.0
-    }
+/// The index of `design`'s outermost ring (the largest radius; the last listed of equals).
+pub fn outer_ring(design: &LanternDesign) -> Option<usize> {
+    (0..design.rings.len()).max_by(|&a, &b| design.rings[a].radius_um.total_cmp(&design.rings[b].radius_um))
 }
 
 impl ToleranceBox {
@@ -231,9 +230,9 @@ pub struct ToleranceReport {
 }
 
 /// Scores `design` in every case of `study`'s tolerance box at `fidelity` against `reference`
-/// (the reference design's nominal figures there), calling `on_case` as each case finishes (the
-/// fibre's cases propagate a lantern each; the f-number's reuse the nominal ports from
-/// `cache_dir`).
+/// (the reference design's nominal figures there), calling `on_case` as each case finishes (each
+/// fibre error is a beam propagation of its own; the f-number's cases read the nominal ports from
+/// `cache_dir` when given).
 pub fn tolerance_study(
     study: &DesignStudy,
     design: &LanternDesign,
@@ -257,7 +256,7 @@ pub fn tolerance_study(
             let result = CaseResult {
                 length_um: built.length_um,
                 core_radius_um: built.core_radius_um,
-                outer_ring_angle_deg: built.rings.last().map_or(f64::NAN, |r| r.angle_deg),
+                outer_ring_angle_deg: outer_ring(&built).map_or(f64::NAN, |k| built.rings[k].angle_deg),
                 f_number: built.f_number,
                 case,
                 figures,

@@ -61,13 +61,13 @@ fn a_case_builds_the_lantern_with_exactly_its_errors() {
     assert!((outer.rings[2].angle_deg - 0.5).abs() < 1e-12);
     assert_eq!(outer.rings[..2], design.rings[..2], "only the outer ring turns");
     assert!((built("f-number -").f_number - 6.37).abs() < 1e-12);
-    let fibre: Vec<bool> = cases.iter().map(|c| c.changes_fibre()).collect();
-    assert_eq!(
-        fibre[..9],
-        [false, true, true, true, true, true, true, false, false],
-        "the f-number's cases reuse the ports"
-    );
-    assert!(fibre[9..].iter().all(|&f| f), "a joint draw changes the fibre");
+    // The outermost ring turns wherever it is listed.
+    let mut reordered = design.clone();
+    reordered.rings.reverse();
+    let turned = cases[5].apply(&reordered, &tolerances);
+    assert_eq!(cases[5].name, "outer ring +");
+    assert!((turned.rings[0].angle_deg - 0.5).abs() < 1e-12 && turned.rings[0].radius_um == 14.8);
+    assert_eq!(turned.rings[1..], reordered.rings[1..]);
 }
 
 /// A quick study on the ideal lantern, the f-number free (the only error the ideal lantern sees).
@@ -101,7 +101,7 @@ fn the_robust_objective_is_the_mean_of_each_built_lanterns_objective() {
     let e = robust.evaluate(&u, &fidelity, None, &|| {});
     // Each built lantern by hand: the design at u with its f-number scaled by the draw's error.
     let design = robust.space.design(&u);
-    let by_hand: Vec<f64> = robust
+    let built_figures: Vec<_> = robust
         .tolerances
         .robust_cases()
         .iter()
@@ -120,11 +120,10 @@ fn the_robust_objective_is_the_mean_of_each_built_lanterns_objective() {
                     &|| {},
                 )
                 .unwrap();
-            robust
-                .weights
-                .value(&figures_of_merit(&model, &robust.merit).unwrap(), 0.9)
+            figures_of_merit(&model, &robust.merit).unwrap()
         })
         .collect();
+    let by_hand: Vec<f64> = built_figures.iter().map(|f| robust.weights.value(f, 0.9)).collect();
     assert_eq!(by_hand.len(), 4);
     let mean = by_hand.iter().sum::<f64>() / 4.0;
     assert!((e.objective - mean).abs() < 1e-12, "{} against {mean}", e.objective);
@@ -133,6 +132,21 @@ fn the_robust_objective_is_the_mean_of_each_built_lanterns_objective() {
         "the draws move the objective"
     );
     assert_eq!(e.figures, Some(figures), "the nominal figures are logged");
+    // Each built lantern against the reference built the same way: its own throughput floor.
+    let floors = [0.9, 0.95, 0.85, 0.99];
+    let per_case = DesignStudy {
+        case_reference_throughputs: floors.to_vec(),
+        ..robust.clone()
+    };
+    let mean: f64 = built_figures
+        .iter()
+        .zip(floors)
+        .map(|(f, floor)| per_case.weights.value(f, floor))
+        .sum::<f64>()
+        / 4.0;
+    let cases: Vec<_> = built_figures.iter().map(|&f| Ok(f)).collect();
+    assert!((per_case.objective(&cases) - mean).abs() < 1e-12);
+    assert!((mean - e.objective).abs() > 1e-3, "the floors matter here");
     // A built lantern that cannot be made makes the design infeasible, with the reason.
     let cases = vec![Ok(figures), Err(lantern_design::DesignError::config("test", "no"))];
     assert_eq!(robust.objective(&cases), INFEASIBLE);

@@ -212,9 +212,29 @@ pub struct LoopRun {
     pub mean_lantern_misfit: f64,
     /// The frame at which the flux guard ignored the lantern for good, if it did.
     pub lantern_tripped_at: Option<usize>,
+    /// Frames on which each guard set the lantern aside (a frame may count under several).
+    pub guard_frames: GuardFrames,
     /// The DM commands after the last frame.
     pub final_commands: Vec<f64>,
     pub times: StageTimes,
+}
+
+/// How often each guard of [`ControlSpec`] set the lantern aside in a run, in frames.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
+pub struct GuardFrames {
+    /// The flux guard (from its trip to the end of the run).
+    pub flux: usize,
+    /// The range guard: the lantern and the pyramid disagreed by more than `lantern_range_rad`.
+    pub range: usize,
+    /// The misfit guard: the model missed the ports by more than `lantern_misfit_max`.
+    pub misfit: usize,
+}
+
+impl GuardFrames {
+    /// Whether any guard acted.
+    pub fn any(&self) -> bool {
+        self.flux + self.range + self.misfit > 0
+    }
 }
 
 /// Seconds since `start`, added to `slot`.
@@ -295,6 +315,7 @@ impl AoSystem {
             lantern_frames: 0,
             mean_lantern_misfit: 0.0,
             lantern_tripped_at: None,
+            guard_frames: GuardFrames::default(),
             final_commands: Vec::new(),
             times: StageTimes::default(),
         };
@@ -348,8 +369,13 @@ impl AoSystem {
                         .sum::<f64>()
                         / sensed.len().max(1) as f64)
                         .sqrt();
-                    let trusted =
-                        flux_holds && disagreement <= control.lantern_range_rad && misfit <= control.lantern_misfit_max;
+                    let in_range = disagreement <= control.lantern_range_rad;
+                    let fits = misfit <= control.lantern_misfit_max;
+                    let guards = &mut run.guard_frames;
+                    guards.flux += usize::from(!flux_holds);
+                    guards.range += usize::from(!in_range);
+                    guards.misfit += usize::from(!fits);
+                    let trusted = flux_holds && in_range && fits;
                     if trusted {
                         run.lantern_frames += 1;
                     }

@@ -225,6 +225,9 @@ fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
     );
     let safe = run(Configuration::Multi(&wrong), &guarded);
     assert_eq!(safe.lantern_frames, 0);
+    // The guard says so: it set the lantern aside on each of the 50 frames of the lantern loop.
+    assert_eq!(safe.guard_frames.misfit, 50);
+    assert_eq!(blind.guard_frames, lantern_loop::GuardFrames::default());
     let (a, b) = (
         lantern_loop::eventual_strehl(&safe.strehl),
         lantern_loop::eventual_strehl(&single.strehl),
@@ -365,6 +368,8 @@ fn the_flux_guard_stops_a_lantern_that_lowers_its_coupled_flux() {
     );
     let trip = stopped.lantern_tripped_at.expect("the flux guard trips");
     assert!(trip < 300, "tripped at frame {trip}, inside the eventual window");
+    assert_eq!(stopped.guard_frames.flux, stopped.strehl.len() - trip, "from its trip to the end");
+    assert_eq!(free.guard_frames.flux, 0);
     assert!(
         (eventual(&stopped) - eventual(&single)).abs() < 0.01,
         "guarded {} vs single {}",

@@ -113,6 +113,18 @@ impl LoopStudy {
             .map(|r| eventual_strehl(&r.run.strehl))
     }
 
+    /// What the guards did in the run of `config` at `d_over_r0` (the first seed and photon
+    /// level), e.g. `flux guard tripped at frame 149 (pyramid alone after); range guard 12
+    /// frames`; `None` when no guard acted.
+    pub fn guard_note(&self, config: &str, d_over_r0: f64) -> Option<String> {
+        let run = &self
+            .runs
+            .iter()
+            .find(|r| r.config == config && r.d_over_r0 == d_over_r0)?
+            .run;
+        guard_note(run)
+    }
+
     /// Mean time per frame and stage over every run, in milliseconds.
     pub fn stage_ms(&self) -> StageTimes {
         let frames: usize = self.runs.iter().map(|r| r.run.strehl.len()).sum();
@@ -140,6 +152,21 @@ pub fn scenario_lantern(scenario: &Scenario, model: Option<&Path>) -> Result<Lan
     }
 }
 
+/// What the guards did in `run`, in words; `None` when none acted.
+pub fn guard_note(run: &LoopRun) -> Option<String> {
+    let g = run.guard_frames;
+    let mut parts = Vec::new();
+    if let Some(frame) = run.lantern_tripped_at {
+        parts.push(format!("flux guard tripped at frame {frame} (pyramid alone after)"));
+    }
+    for (name, frames) in [("range", g.range), ("misfit", g.misfit)] {
+        if frames > 0 {
+            parts.push(format!("{name} guard set the lantern aside on {frames} frames"));
+        }
+    }
+    (!parts.is_empty()).then(|| parts.join("; "))
+}
+
 /// Runs the study of `scenario` for `configs`, the lantern `model` with an optional `network`:
 /// every D/r0 and configuration for each seed (its turbulence and photon draws) and each lantern
 /// photon level, the pyramid calibrated once.
@@ -154,6 +181,18 @@ pub fn study(
     if seeds.is_empty() || photon_levels.is_empty() {
         return Err(CliError::Usage(
             "--seeds and --lantern-photons need at least one value".into(),
+        ));
+    }
+    if (1..seeds.len()).any(|i| seeds[..i].contains(&seeds[i])) {
+        return Err(CliError::Usage(format!("--seeds {seeds:?}: a seed is repeated")));
+    }
+    if (1..photon_levels.len()).any(|i| photon_levels[..i].contains(&photon_levels[i])) {
+        return Err(CliError::Usage("--lantern-photons: a photon level is repeated".into()));
+    }
+    if seeds.len() * photon_levels.len() > 1 && !configs.iter().any(|c| c == "single") {
+        return Err(CliError::Usage(
+            "--seeds / --lantern-photons lists compare each configuration with the pyramid alone: add `single` to --configs"
+                .into(),
         ));
     }
     for c in configs {
@@ -283,6 +322,8 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
                 "lantern_frames": r.run.lantern_frames,
                 "mean_lantern_misfit": r.run.mean_lantern_misfit,
                 "lantern_tripped_at": r.run.lantern_tripped_at,
+                "guard_frames": r.run.guard_frames,
+                "guards": guard_note(&r.run),
             })
         })
         .collect();
@@ -322,7 +363,10 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
             let series = configs
                 .iter()
                 .map(|c| Series {
-                    name: c.clone(),
+                    name: match study.guard_note(c, d) {
+                        Some(note) => format!("{c}: {note}"),
+                        None => c.clone(),
+                    },
                     points: study
                         .runs
                         .iter()
@@ -461,6 +505,11 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
             .filter_map(|c| study.eventual(c, *d).map(|s| format!("{c} {s:.3}")))
             .collect();
         println!("{}: eventual Strehl {}", d_over_r0_label(&scenario, *d), row.join(", "));
+        for c in &args.configs {
+            if let Some(note) = study.guard_note(c, *d) {
+                println!("  {c}: {note}");
+            }
+        }
     }
     let ms = study.stage_ms();
     println!(

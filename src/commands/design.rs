@@ -58,7 +58,7 @@ pub struct OptimizeArgs {
     #[arg(long)]
     pub skip_full: bool,
     /// Then the best design's tolerance study on the full level (the config's `[tolerance]`
-    /// box: 25 cases, 22 of them a beam propagation each), into report.json and tolerance.*.
+    /// box: 25 cases, each fibre error a beam propagation), into report.json and tolerance.*.
     #[arg(long, conflicts_with = "skip_full")]
     pub tolerance: bool,
     /// The port cache, for the paper's design on every level and the best on the full one.
@@ -176,14 +176,20 @@ fn study(
     let u0 = study.space.base_coordinates();
     let started = std::time::Instant::now();
     let cases = study.case_figures(&u0, fidelity, cache, &|| {});
-    match cases.iter().find_map(|f| f.as_ref().err()) {
-        Some(e) => {
-            return Err(CliError::Usage(format!(
-                "{origin}: the base design cannot be evaluated: {e}"
-            )));
+    let mut throughputs = Vec::with_capacity(cases.len());
+    for (case, figures) in study.cases.iter().zip(&cases) {
+        match figures {
+            Ok(f) => throughputs.push(f.throughput),
+            Err(e) => {
+                return Err(CliError::Usage(format!(
+                    "{origin}: the base design cannot be evaluated ({}): {e}",
+                    case.name
+                )));
+            }
         }
-        None => study.reference_throughput = cases[0].as_ref().map_or(0.0, |f| f.throughput),
     }
+    study.reference_throughput = throughputs[0];
+    study.case_reference_throughputs = throughputs;
     let reference = study.evaluation(&u0, &cases, started.elapsed().as_secs_f64());
     Ok((study, reference))
 }
@@ -324,6 +330,7 @@ pub fn optimize(
     // The full level scored against its own floor: the paper's throughput there.
     let study_full = paper_full.map(|paper| DesignStudy {
         reference_throughput: paper.throughput,
+        case_reference_throughputs: Vec::new(),
         ..study.clone()
     });
     let full_json = |f: Option<FiguresOfMerit>| f.zip(study_full.as_ref()).map(|(f, s)| figures_json(s, &f));
@@ -364,6 +371,9 @@ pub fn optimize(
         "fidelity": {"fast": config.fidelity.fast.describe(), "full": config.fidelity.full.describe()},
         "merit": config.merit,
         "objective_weights": config.objective,
+        // The searches minimised the mean objective over this many built lanterns (1: the
+        // nominal design; the figures' `objective` fields are always the nominal one's).
+        "objective_cases": study.cases.len(),
         "search": search_stats(&search, &first),
         "refine": {"stats": refine_json["stats"], "fidelity": refine_json["fidelity"]},
         "tolerance": tolerance,

@@ -1,6 +1,6 @@
 //! The loop matrix: each multi-WFS configuration's eventual Strehl against the pyramid alone's on
 //! the same turbulence and photon draws, for every seed, lantern photon level and D/r0, with the
-//! frame at which the lantern's guard tripped; `matrix.csv`, the heat map `matrix.png` and the
+//! frames on which the lantern's guards set it aside; `matrix.csv`, the heat map `matrix.png` and the
 //! counts in `summary.json`.
 
 use std::path::Path;
@@ -26,6 +26,7 @@ pub struct Cell {
     /// The pyramid alone's (`None` when `single` was not run).
     pub single: Option<f64>,
     pub tripped_at: Option<usize>,
+    pub guard_frames: lantern_loop::GuardFrames,
 }
 
 impl Cell {
@@ -59,17 +60,18 @@ pub fn cells(study: &LoopStudy) -> Vec<Cell> {
                 })
                 .map(eventual),
             tripped_at: r.run.lantern_tripped_at,
+            guard_frames: r.run.guard_frames,
         })
         .collect()
 }
 
 pub fn write_csv(path: &Path, cells: &[Cell]) -> Result<(), CliError> {
     let mut csv = String::from(
-        "config,seed,lantern_photons,d_over_r0,eventual_strehl,single_eventual_strehl,difference,lantern_tripped_at\n",
+        "config,seed,lantern_photons,d_over_r0,eventual_strehl,single_eventual_strehl,difference,lantern_tripped_at,flux_guard_frames,range_guard_frames,misfit_guard_frames\n",
     );
     for c in cells {
         csv += &format!(
-            "{},{},{},{},{:.6},{},{},{}\n",
+            "{},{},{},{},{:.6},{},{},{},{},{},{}\n",
             c.config,
             c.seed,
             photons_label(c.lantern_photons),
@@ -78,13 +80,17 @@ pub fn write_csv(path: &Path, cells: &[Cell]) -> Result<(), CliError> {
             c.single.map_or(String::new(), |s| format!("{s:.6}")),
             c.single.map_or(String::new(), |_| format!("{:.6}", c.difference())),
             c.tripped_at.map_or(String::new(), |f| f.to_string()),
+            c.guard_frames.flux,
+            c.guard_frames.range,
+            c.guard_frames.misfit,
         );
     }
     std::fs::write(path, csv).map_err(|e| CliError::io(path, e))
 }
 
 /// The counts a reader checks first: cells below the pyramid alone (beyond [`LOSS_TOLERANCE`])
-/// and cells where a guard tripped.
+/// and cells where a guard acted (any guard on any frame; the flux guard's permanent trips
+/// counted apart).
 pub fn summary(cells: &[Cell]) -> serde_json::Value {
     let compared: Vec<&Cell> = cells.iter().filter(|c| c.single.is_some()).collect();
     let below = compared.iter().filter(|c| c.difference() < -LOSS_TOLERANCE).count();
@@ -95,12 +101,13 @@ pub fn summary(cells: &[Cell]) -> serde_json::Value {
         "below_single": below,
         "loss_tolerance": LOSS_TOLERANCE,
         "worst_difference": if worst.is_finite() { json!(worst) } else { json!(null) },
-        "with_guard_trip": cells.iter().filter(|c| c.tripped_at.is_some()).count(),
+        "with_guard_trip": cells.iter().filter(|c| c.guard_frames.any()).count(),
+        "with_flux_guard_trip": cells.iter().filter(|c| c.tripped_at.is_some()).count(),
     })
 }
 
 /// A panel per multi-WFS configuration: D/r0 across, photon levels down; each cell the worst
-/// difference over the seeds, labelled with it and `T k` where the guard tripped in k seeds.
+/// difference over the seeds, labelled with it and `G k` where a guard acted in k seeds.
 pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], cells: &[Cell]) -> Result<(), CliError> {
     let d_values = &scenario.turbulence.d_over_r0;
     let mut levels: Vec<PhotonLevel> = Vec::new();
@@ -122,7 +129,7 @@ pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], cells: &[Cell]
                         .filter(|c| &c.config == config && c.lantern_photons == level && c.d_over_r0 == d)
                         .collect();
                     let worst = here.iter().map(|c| c.difference()).fold(f64::INFINITY, f64::min);
-                    let trips = here.iter().filter(|c| c.tripped_at.is_some()).count();
+                    let trips = here.iter().filter(|c| c.guard_frames.any()).count();
                     let worst = if worst.is_finite() { worst } else { f64::NAN };
                     values.push(worst);
                     let mut label = if worst.is_finite() {
@@ -131,7 +138,7 @@ pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], cells: &[Cell]
                         "-".into()
                     };
                     if trips > 0 {
-                        label += &format!(" T{trips}");
+                        label += &format!(" G{trips}");
                     }
                     labels.push(label);
                 }
@@ -156,6 +163,6 @@ pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], cells: &[Cell]
         .collect::<std::collections::BTreeSet<_>>()
         .len();
     let title =
-        format!("Eventual Strehl minus the pyramid alone's, worst of {seeds} seed(s); T k: guard tripped in k seeds");
+        format!("Eventual Strehl minus the pyramid alone's, worst of {seeds} seed(s); G k: a guard acted in k seeds");
     heat_panels(path, &title, &panels, 2, 0.01)
 }

@@ -49,6 +49,22 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         let sensing = scenario.turbulence.d_over_r0_at_sensing(&scenario.telescope, d)?;
         table += &format!("| {d} | {sensing:.1} | {} |\n", cells.join(" | "));
     }
+    let study_result = &result;
+    let guards: Vec<String> = scenario
+        .turbulence
+        .d_over_r0
+        .iter()
+        .flat_map(|&d| {
+            configs.iter().filter_map(move |c| {
+                study_result
+                    .guard_note(c, d)
+                    .map(|note| format!("- {c} at D/r0 = {d}: {note}\n"))
+            })
+        })
+        .collect();
+    if !guards.is_empty() {
+        table += &format!("\nGuards that acted:\n{}", guards.concat());
+    }
     let ms = result.stage_ms();
     summary.insert("ms_per_frame".into(), json!(ms.total()));
     let markdown = format!(
