@@ -194,7 +194,7 @@ fn the_loop_does_not_depend_on_the_thread_count() {
 
 /// `--seeds` and `--lantern-photons` lists run the whole matrix: matrix.csv's differences are the
 /// eventual Strehls recomputed from strehl.csv (the mean of the last 40 % of a short run), the
-/// pyramid alone is the same at every lantern photon level (it does not see the lantern) and
+/// pyramid alone's run (which does not see the lantern) serves every lantern photon level and
 /// differs between seeds, summary.json counts what the CSV holds; a photon level of 0 is refused.
 #[test]
 fn seeds_and_photon_levels_run_the_whole_matrix() {

@@ -368,7 +368,11 @@ fn the_flux_guard_stops_a_lantern_that_lowers_its_coupled_flux() {
     );
     let trip = stopped.lantern_tripped_at.expect("the flux guard trips");
     assert!(trip < 300, "tripped at frame {trip}, inside the eventual window");
-    assert_eq!(stopped.guard_frames.flux, stopped.strehl.len() - trip, "from its trip to the end");
+    assert_eq!(
+        stopped.guard_frames.flux,
+        stopped.strehl.len() - trip,
+        "from its trip to the end"
+    );
     assert_eq!(free.guard_frames.flux, 0);
     assert!(
         (eventual(&stopped) - eventual(&single)).abs() < 0.01,

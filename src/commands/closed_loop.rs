@@ -266,6 +266,21 @@ pub fn study(
             let cell_runs = jobs
                 .par_iter()
                 .map(|&(d_over_r0, name)| {
+                    // The pyramid alone does not see the lantern: its run at an earlier photon
+                    // level of this seed serves them all.
+                    let earlier = runs.iter().find(|r: &&RunSummary| {
+                        name == "single" && r.config == "single" && r.seed == seed && r.d_over_r0 == d_over_r0
+                    });
+                    if let Some(r) = earlier {
+                        progress.inc(frames);
+                        return Ok(RunSummary {
+                            config: name.clone(),
+                            d_over_r0,
+                            seed,
+                            lantern_photons: photons,
+                            run: r.run.clone(),
+                        });
+                    }
                     let config = match name.as_str() {
                         "single" => Configuration::Single,
                         other => Configuration::Multi(pick(other).expect("every configuration has a reconstructor")),
