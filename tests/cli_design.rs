@@ -111,6 +111,17 @@ fn optimize_reports_both_designs_at_both_levels_resumes_and_writes_a_geometry_bp
         report["refine"]["stats"]["evaluations"]
     );
     assert_eq!(resumed["best_parameters"], report["best_parameters"]);
+    // A log kept under another objective is not replayed as if it were this one's.
+    let robust = dir.join("robust.toml");
+    std::fs::write(&robust, format!("{STUDY}[tolerance]\nrobust_draws = 2\n")).unwrap();
+    assert_refused(
+        &optimize(&robust, &out, &["--resume"]),
+        &["evaluations.csv", "logged with another objective"],
+    );
+    let robust_out = dir.join("robust");
+    let run = optimize(&robust, &robust_out, &["--skip-full"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert_eq!(json(&robust_out.join("report.json"))["objective_cases"], 3);
 
     // best.toml is a geometry `lantern bpm` takes as it is.
     let basis = dir.join("best_basis.npz");

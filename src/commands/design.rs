@@ -406,6 +406,25 @@ impl SearchStage<'_> {
         names: &[String],
         resume: bool,
     ) -> Result<(Optimisation, f64), CliError> {
+        // What the logged objective means: a resumed run replays rows only if it is unchanged.
+        let definition = serde_json::to_string_pretty(&json!({
+            "fidelity": self.fidelity, "merit": self.study.merit, "weights": self.study.weights,
+            "pupil_pixels": self.study.pupil_pixels, "cases": self.study.cases, "tolerances": self.study.tolerances,
+        }))
+        .expect("the objective serialises");
+        let definition_path = log_path.with_extension("objective.json");
+        if resume
+            && let Ok(logged) = std::fs::read_to_string(&definition_path)
+            && logged != definition
+        {
+            return Err(CliError::Usage(format!(
+                "--resume: {} was logged with another objective (fidelity, merit, weights or [tolerance]; see {}): \
+                 run without --resume or into a new --out",
+                log_path.display(),
+                definition_path.display()
+            )));
+        }
+        write_text(&definition_path, &definition)?;
         let mut log = EvaluationLog::create(log_path, names, resume)?;
         if let Some(e) = at_start {
             log.remember(e.clone());
