@@ -214,3 +214,62 @@ fn bad_boxes_are_refused_by_name() {
     let err = DesignConfig::from_toml("[tolerance]\nlength = 0.01\n", "t.toml").unwrap_err();
     assert!(err.to_string().contains("length"), "{err}");
 }
+
+/// On a beam-propagated lantern (the 3-port preset on a coarse grid) the fibre's errors reach the
+/// propagation: each case scores as the design rebuilt by hand with that error, and differs from
+/// the nominal design; the nominal case of the reference itself gains exactly 1.
+#[test]
+fn a_fibre_error_reaches_the_beam_propagation() {
+    // f/3 puts the focal spot on the 6 um entrance.
+    let design = LanternDesign {
+        sensed_nolls: vec![2, 3],
+        f_number: 3.0,
+        ..LanternDesign::preset(3).unwrap()
+    };
+    let config = DesignConfig {
+        pupil_pixels: 16,
+        design: design.clone(),
+        merit: lantern_design::MeritSettings {
+            range_samples: 0,
+            ..Default::default()
+        },
+        ..DesignConfig::default()
+    };
+    let study = DesignStudy::from_config(&config, "test").unwrap();
+    let fidelity = Fidelity::Bpm {
+        dx_um: 2.0,
+        dz_um: 500.0,
+        width_um: 160.0,
+        pml_cells: 8,
+        richardson: false,
+    };
+    let nominal = study.figures(&design, &fidelity, None, &|| {}).unwrap();
+    let report = tolerance_study(&study, &design, nominal, &fidelity, None, &|| {}, &mut |_| {});
+    assert_eq!(report.gain.nominal, 1.0);
+    let by_hand = |edit: &dyn Fn(&mut LanternDesign)| {
+        let mut d = design.clone();
+        edit(&mut d);
+        study.figures(&d, &fidelity, None, &|| {}).unwrap()
+    };
+    let expected = [
+        ("length +", by_hand(&|d| d.length_um *= 1.01)),
+        ("core radius -", by_hand(&|d| d.core_radius_um *= 0.98)),
+        ("outer ring +", by_hand(&|d| d.rings[0].angle_deg += 0.5)),
+        ("f-number -", by_hand(&|d| d.f_number *= 0.98)),
+    ];
+    for (name, figures) in expected {
+        let case = report.cases.iter().find(|c| c.case.name == name).unwrap();
+        let f = case.figures.unwrap();
+        assert_eq!(
+            (f.crb_rad, f.throughput, f.condition_number),
+            (figures.crb_rad, figures.throughput, figures.condition_number),
+            "{name}"
+        );
+        let moved = (figures.crb_rad / nominal.crb_rad - 1.0).abs();
+        // Turning the only ring turns the whole lantern, which a tip-tilt CRB cannot see but
+        // this coarse grid does: only the other errors must move it.
+        if name != "outer ring +" {
+            assert!(moved > 1e-6, "{name}: the CRB moved by only {moved:e}");
+        }
+    }
+}
