@@ -88,6 +88,35 @@ impl DesignStudy {
             .collect()
     }
 
+    /// Scores the reference design (the space's base) in each case at `fidelity` and takes its
+    /// throughputs as the objective's floors (the nominal one as `reference_throughput`); its
+    /// evaluation, or an error naming the case that could not be built.
+    pub fn calibrate_floors(
+        &mut self,
+        fidelity: &Fidelity,
+        cache_dir: Option<&std::path::Path>,
+        origin: &str,
+    ) -> Result<Evaluation> {
+        let u0 = self.space.base_coordinates();
+        let start = Instant::now();
+        let cases = self.case_figures(&u0, fidelity, cache_dir, &|| {});
+        let mut throughputs = Vec::with_capacity(cases.len());
+        for (case, figures) in self.cases.iter().zip(&cases) {
+            match figures {
+                Ok(f) => throughputs.push(f.throughput),
+                Err(e) => {
+                    return Err(DesignError::config(
+                        origin,
+                        format!("the base design cannot be evaluated ({}): {e}", case.name),
+                    ));
+                }
+            }
+        }
+        self.reference_throughput = throughputs[0];
+        self.case_reference_throughputs = throughputs;
+        Ok(self.evaluation(&u0, &cases, start.elapsed().as_secs_f64()))
+    }
+
     /// The objective of a design from its cases' figures: the mean over the cases, each against
     /// the throughput floor of the reference built with the same errors; infeasible when any case
     /// could not be built or scored.

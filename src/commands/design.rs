@@ -173,25 +173,20 @@ fn study(
     cache: Option<&Path>,
 ) -> Result<(DesignStudy, Evaluation), CliError> {
     let mut study = DesignStudy::from_config(config, origin)?;
-    let u0 = study.space.base_coordinates();
-    let started = std::time::Instant::now();
-    let cases = study.case_figures(&u0, fidelity, cache, &|| {});
-    let mut throughputs = Vec::with_capacity(cases.len());
-    for (case, figures) in study.cases.iter().zip(&cases) {
-        match figures {
-            Ok(f) => throughputs.push(f.throughput),
-            Err(e) => {
-                return Err(CliError::Usage(format!(
-                    "{origin}: the base design cannot be evaluated ({}): {e}",
-                    case.name
-                )));
-            }
-        }
-    }
-    study.reference_throughput = throughputs[0];
-    study.case_reference_throughputs = throughputs;
-    let reference = study.evaluation(&u0, &cases, started.elapsed().as_secs_f64());
+    let reference = study.calibrate_floors(fidelity, cache, origin)?;
     Ok((study, reference))
+}
+
+/// The level `--fidelity NAME` names: `fast` or `full` (the config's levels) or `ideal`.
+pub(crate) fn named_fidelity(config: &DesignConfig, name: &str) -> Result<Fidelity, CliError> {
+    match name {
+        "fast" => Ok(config.fidelity.fast),
+        "full" => Ok(config.fidelity.full),
+        "ideal" => Ok(Fidelity::Ideal { unitary_seed: 1 }),
+        other => Err(CliError::Usage(format!(
+            "--fidelity {other}: expected fast, full or ideal"
+        ))),
+    }
 }
 
 /// The figures of a design at the full level, with a progress bar over the BPM steps; its lantern
@@ -556,16 +551,7 @@ fn evaluate(args: &EvaluateArgs) -> Result<(), CliError> {
         Some(path) => DesignConfig::load(path)?,
         None => DesignConfig::default(),
     };
-    let fidelity = match args.fidelity.as_str() {
-        "fast" => config.fidelity.fast,
-        "full" => config.fidelity.full,
-        "ideal" => Fidelity::Ideal { unitary_seed: 1 },
-        other => {
-            return Err(CliError::Usage(format!(
-                "--fidelity {other}: expected fast, full or ideal"
-            )));
-        }
-    };
+    let fidelity = named_fidelity(&config, &args.fidelity)?;
     if args.modes == Some(0) {
         return Err(CliError::Usage("--modes must be at least 1".into()));
     }

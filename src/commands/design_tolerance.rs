@@ -12,7 +12,7 @@ use lantern_design::{
     DesignConfig, DesignStudy, Fidelity, FiguresOfMerit, LanternDesign, ToleranceReport, tolerance_study,
 };
 
-use super::design::write_text;
+use super::design::{named_fidelity, write_text};
 use crate::cli_error::CliError;
 use crate::plot::bar_plot;
 use crate::port_cache::PortCacheArgs;
@@ -48,16 +48,7 @@ pub fn tolerance(args: &ToleranceArgs) -> Result<(), CliError> {
         )));
     }
     let design = LanternDesign::from_toml(&text, &design_origin)?;
-    let fidelity = match args.fidelity.as_str() {
-        "fast" => config.fidelity.fast,
-        "full" => config.fidelity.full,
-        "ideal" => Fidelity::Ideal { unitary_seed: 1 },
-        other => {
-            return Err(CliError::Usage(format!(
-                "--fidelity {other}: expected full, fast or ideal"
-            )));
-        }
-    };
+    let fidelity = named_fidelity(&config, &args.fidelity)?;
     let study = DesignStudy::from_config(&config, &origin)?;
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;
     let cache = args.cache.dir();
