@@ -172,7 +172,26 @@ fn run(cli: Cli) -> Result<(), CliError> {
     }
 }
 
+/// Restores the default action of SIGPIPE, which Rust's runtime ignores: `lantern ... | head`
+/// then ends quietly when the reader closes the pipe, as any Unix tool does, instead of `println!`
+/// panicking on the write error.
+#[cfg(unix)]
+fn restore_default_sigpipe() {
+    const SIGPIPE: i32 = 13; // Linux and the BSDs, macOS included
+    const SIG_DFL: usize = 0;
+    unsafe extern "C" {
+        fn signal(signum: i32, handler: usize) -> usize;
+    }
+    // SAFETY: `signal` is the C library's; setting the default disposition of SIGPIPE before any
+    // thread is started installs no handler and touches no Rust state.
+    unsafe {
+        signal(SIGPIPE, SIG_DFL);
+    }
+}
+
 fn main() -> ExitCode {
+    #[cfg(unix)]
+    restore_default_sigpipe();
     // faer's solvers called without an explicit parallelism (the small Cholesky solves of the
     // gradient reconstructor, inside the loop's parallel runs) block their work by the number of
     // threads, which changes the rounding: run them sequentially, so that a seed gives the same

@@ -392,3 +392,34 @@ fn paper_job_refuses_a_basis_with_more_light_out_than_in() {
     assert!(!stderr.contains("stage 3/6"), "{stderr}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[cfg(unix)]
+#[test]
+fn a_closed_stdout_ends_the_command_without_a_panic() {
+    use std::os::unix::process::ExitStatusExt;
+    // `lantern ... | head` once the reader has gone: the pipe's read end is closed before the
+    // command writes its first line.
+    let dir = scratch("closed-pipe");
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_lantern"))
+        .args([
+            "model",
+            "build",
+            "--basis",
+            "ideal",
+            "--pupil-pixels",
+            "24",
+            "--modes",
+            "5",
+            "--out",
+            dir.join("m.npz").to_str().unwrap(),
+        ])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    // Ended by SIGPIPE, as a Unix filter is.
+    assert_eq!(out.status.signal(), Some(13), "{:?} {err}", out.status);
+}
