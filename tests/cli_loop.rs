@@ -60,6 +60,7 @@ fn loop_runs_with_the_command_lines_overrides() {
         "50",
         "--epochs",
         "1",
+        "--flux-matched",
         "--out",
         &s(&net),
     ]));
@@ -103,6 +104,41 @@ fn loop_runs_with_the_command_lines_overrides() {
     assert_eq!(scenario["lantern"]["model"], s(&model));
     assert_eq!(scenario["lantern"]["network"], s(&net));
     assert!(out.join("strehl.csv").exists());
+
+    // A network trained on absolute intensities does not read what the loop feeds it.
+    let absolute = dir.join("absolute.npz");
+    succeeds(lantern(&[
+        "nn",
+        "train",
+        "--model",
+        &s(&model),
+        "--samples",
+        "100",
+        "--test-samples",
+        "20",
+        "--epochs",
+        "1",
+        "--out",
+        &s(&absolute),
+    ]));
+    assert_refused(
+        &lantern(&[
+            "loop",
+            "--config",
+            &s(&config),
+            "--out",
+            &s(&dir.join("absolute-out")),
+            "--configs",
+            "single,nn",
+            "--model",
+            &s(&model),
+            "--net",
+            &s(&absolute),
+            "--frames",
+            "10",
+        ]),
+        &["--flux-matched", "network"],
+    );
 
     let bad = dir.join("bad.toml");
     std::fs::write(&bad, SMALL.replace("modes = 20", "modes = 20\nactuators = 4")).unwrap();

@@ -11,7 +11,8 @@ use burn::nn::Linear;
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
-use lantern_model::{LanternModel, ModelError, Reconstructor, Result};
+use lantern_model::port_flux::scale_to_flux;
+use lantern_model::{LanternModel, ModelError, PortFlux, Reconstructor, Result};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
@@ -27,18 +28,41 @@ pub struct FrameSet {
     pub n_modes: usize,
     pub coefficients: Vec<f64>,
     pub intensities: Vec<f64>,
+    /// The total flux every frame was scaled to (flux-matched frames), else `None`.
+    pub matched_flux: Option<f64>,
 }
 
 impl FrameSet {
     /// `samples` frames of the paper's draw (RMS up to `max_rms_rad`) through `model`, from `seed`.
     pub fn simulate(model: &LanternModel, samples: usize, max_rms_rad: f64, seed: u64) -> Result<Self> {
+        Self::simulate_reading(model, samples, max_rms_rad, seed, PortFlux::Absolute)
+    }
+
+    /// The same frames read as `flux` says: flux-matched, each scaled to the flat model's total
+    /// flux, what a flux-normalised loop feeds its network.
+    pub fn simulate_reading(
+        model: &LanternModel,
+        samples: usize,
+        max_rms_rad: f64,
+        seed: u64,
+        flux: PortFlux,
+    ) -> Result<Self> {
         let coefficients = paper_draw(samples, model.n_modes(), max_rms_rad, seed)?;
-        let intensities = model.intensities_batch(&coefficients);
+        let mut intensities = model.intensities_batch(&coefficients);
+        let matched_flux = flux
+            .is_matched()
+            .then(|| model.intensities(&vec![0.0; model.n_modes()]).iter().sum::<f64>());
+        if let Some(f) = matched_flux {
+            for frame in intensities.chunks_exact_mut(model.n_ports()) {
+                scale_to_flux(frame, f);
+            }
+        }
         Ok(Self {
             n_ports: model.n_ports(),
             n_modes: model.n_modes(),
             coefficients,
             intensities,
+            matched_flux,
         })
     }
 
@@ -148,7 +172,12 @@ impl Mlp {
     }
 
     /// The trained weights as an inference network.
-    fn export(&self, input_mean: Vec<f32>, input_scale: Vec<f32>) -> Result<NeuralReconstructor> {
+    fn export(
+        &self,
+        input_mean: Vec<f32>,
+        input_scale: Vec<f32>,
+        matched_flux: Option<f64>,
+    ) -> Result<NeuralReconstructor> {
         let values = |t: TensorData| {
             t.try_to_vec::<f32>()
                 .map_err(|e| ModelError::Physics(format!("reading the trained weights failed: {e:?}")))
@@ -163,7 +192,11 @@ impl Mlp {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        NeuralReconstructor::new(input_mean, input_scale, layers)
+        let network = NeuralReconstructor::new(input_mean, input_scale, layers)?;
+        match matched_flux {
+            Some(flux) => network.with_matched_flux(flux),
+            None => Ok(network),
+        }
     }
 }
 
@@ -176,7 +209,7 @@ pub fn initial_network(widths: &[usize], seed: u64) -> Result<NeuralReconstructo
         )));
     }
     let net = Mlp::new(widths, &mut StdRng::seed_from_u64(seed), &Device::default());
-    net.export(vec![0.0; widths[0]], vec![1.0; widths[0]])
+    net.export(vec![0.0; widths[0]], vec![1.0; widths[0]], None)
 }
 
 /// Mean and standard deviation of each port over the frames, the network's input standardisation.
@@ -237,6 +270,11 @@ fn check_settings(settings: &TrainingSettings, train: &FrameSet, test: &FrameSet
             train.n_ports, train.n_modes, test.n_ports, test.n_modes
         )));
     }
+    if train.matched_flux.is_some() != test.matched_flux.is_some() {
+        return Err(ModelError::Physics(
+            "training and test frames must be read alike: both flux-matched or both absolute".into(),
+        ));
+    }
     Ok(())
 }
 
@@ -291,7 +329,7 @@ pub fn train_network(
             squared_error += loss.into_scalar::<f32>() as f64 * b as f64;
             net = adam.step(learning_rate, net, grads);
         }
-        let network = net.export(input_mean.clone(), input_scale.clone())?;
+        let network = net.export(input_mean.clone(), input_scale.clone(), train.matched_flux)?;
         let record = EpochRecord {
             epoch: epoch + 1,
             learning_rate,
@@ -301,5 +339,5 @@ pub fn train_network(
         on_epoch(&record);
         history.push(record);
     }
-    Ok((net.export(input_mean, input_scale)?, history))
+    Ok((net.export(input_mean, input_scale, train.matched_flux)?, history))
 }

@@ -2,17 +2,21 @@
 //! network N -> 2000 -> 100 -> M with ReLU on the hidden layers and a linear output in radians,
 //! trained on simulated frames (`network_training`). Each port's intensity is standardised,
 //! `x = (I - mean) / scale`, with the training set's statistics, so the network sees inputs of
-//! unit spread whatever the lantern's throughput.
+//! unit spread whatever the lantern's throughput. A network trained flux-matched
+//! (`lantern_model::PortFlux::Matched`) scales each frame to the flat model's total flux first,
+//! as its training frames were: it reads the ports' shape, the same for any total flux.
 //!
 //! This file holds the trained network for inference, single-precision matrix products with no
 //! learning framework in the loop, and its `.npz` file: `input_mean`, `input_scale` float32 [N],
-//! then `weight_0`, `bias_0`, `weight_1`, ... float32, `weight_k` of shape [inputs, outputs].
+//! then `weight_0`, `bias_0`, `weight_1`, ... float32, `weight_k` of shape [inputs, outputs];
+//! a flux-matched network also `input_flux` float32 [1], the total flux each frame is scaled to.
 
 use std::path::Path;
 
 use faer::Par;
 use lantern_model::array_io::{NpzOut, NpzReader};
 use lantern_model::dense::matmul_f32;
+use lantern_model::port_flux::scale_to_flux;
 use lantern_model::{ModelError, Reconstructor, Result};
 use rayon::prelude::*;
 
@@ -53,6 +57,8 @@ pub struct NeuralReconstructor {
     input_mean: Vec<f32>,
     input_scale: Vec<f32>,
     layers: Vec<DenseLayer>,
+    /// The total flux each frame is scaled to before standardising, when trained flux-matched.
+    matched_flux: Option<f64>,
 }
 
 /// Frames per block of the batched forward pass: large enough for efficient matrix products,
@@ -112,7 +118,26 @@ impl NeuralReconstructor {
             input_mean,
             input_scale,
             layers,
+            matched_flux: None,
         })
+    }
+
+    /// The same network reading each frame scaled to the total `flux` (trained flux-matched).
+    pub fn with_matched_flux(mut self, flux: f64) -> Result<Self> {
+        if !(flux.is_finite() && flux > 0.0) {
+            return Err(ModelError::Parameter {
+                name: "input_flux",
+                value: flux,
+                expected: "a total port flux > 0".into(),
+            });
+        }
+        self.matched_flux = Some(flux);
+        Ok(self)
+    }
+
+    /// The total flux each frame is scaled to, if the network was trained flux-matched.
+    pub fn matched_flux(&self) -> Option<f64> {
+        self.matched_flux
     }
 
     /// The layers, input to output.
@@ -128,9 +153,19 @@ impl NeuralReconstructor {
             .collect()
     }
 
-    /// Standardised inputs `[S x N]` of frames `[S x N]`.
+    /// Standardised inputs `[S x N]` of frames `[S x N]`, each scaled to the matched flux first
+    /// when the network was trained so.
     pub fn standardise(&self, intensities: &[f64]) -> Vec<f32> {
-        standardise(intensities, &self.input_mean, &self.input_scale)
+        match self.matched_flux {
+            None => standardise(intensities, &self.input_mean, &self.input_scale),
+            Some(flux) => {
+                let mut scaled = intensities.to_vec();
+                for frame in scaled.chunks_exact_mut(self.input_mean.len()) {
+                    scale_to_flux(frame, flux);
+                }
+                standardise(&scaled, &self.input_mean, &self.input_scale)
+            }
+        }
     }
 
     /// Outputs `[S x M]` of standardised inputs `[S x N]` (`S` = `frames`), matrix products on
@@ -161,6 +196,9 @@ impl NeuralReconstructor {
         let n = self.input_mean.len();
         out.add("input_mean", &[n], &self.input_mean)?;
         out.add("input_scale", &[n], &self.input_scale)?;
+        if let Some(flux) = self.matched_flux {
+            out.add("input_flux", &[1], &[flux as f32])?;
+        }
         for (k, layer) in self.layers.iter().enumerate() {
             out.add(
                 &format!("weight_{k}"),
@@ -198,7 +236,16 @@ impl NeuralReconstructor {
                 expected: "float32 [N, hidden]".into(),
             });
         }
-        Self::new(input_mean.data, input_scale.data, layers).map_err(|e| e.with_origin(&origin))
+        let network = Self::new(input_mean.data, input_scale.data, layers).map_err(|e| e.with_origin(&origin))?;
+        match npz.optional::<f32>("input_flux")? {
+            None => Ok(network),
+            Some(flux) => {
+                flux.require_shape(&origin, "input_flux", &[Some(1)])?;
+                network
+                    .with_matched_flux(f64::from(flux.data[0]))
+                    .map_err(|e| e.with_origin(&origin))
+            }
+        }
     }
 }
 

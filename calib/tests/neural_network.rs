@@ -177,3 +177,40 @@ fn training_beats_linear_on_held_out_frames_and_is_seeded() {
     let bad = TrainingSettings { epochs: 0, ..settings };
     assert!(train_network(&train, &test, &bad, |_| {}).is_err());
 }
+
+/// A flux-matched network scales each frame to its flux before reading it, keeps that flux in its
+/// file, and its training frames are scaled so; frames read two ways cannot train one network.
+#[test]
+fn a_flux_matched_network_reads_the_ports_shape() {
+    use lantern_model::PortFlux;
+    let dir = scratch("flux");
+    let net = small_network().with_matched_flux(1.3).unwrap();
+    let frame = [0.9, 0.2, 0.05];
+    let lowered: Vec<f64> = frame.iter().map(|v| 0.6 * v).collect();
+    let (a, b) = (net.reconstruct(&frame).unwrap(), net.reconstruct(&lowered).unwrap());
+    for (x, y) in a.iter().zip(&b) {
+        assert!((x - y).abs() < 1e-6 * x.abs().max(1.0), "{a:?} {b:?}");
+    }
+    // Without the flux, the same weights read the drop.
+    let plain = small_network();
+    assert!((plain.reconstruct(&frame).unwrap()[0] - plain.reconstruct(&lowered).unwrap()[0]).abs() > 1e-3);
+    let path = dir.join("matched.npz");
+    net.save(&path).unwrap();
+    let back = NeuralReconstructor::load(&path).unwrap();
+    assert_eq!(back.matched_flux(), Some(f64::from(1.3f32)));
+    assert!(small_network().with_matched_flux(0.0).is_err());
+
+    let model = paper_model();
+    let flat: f64 = model.intensities(&[0.0; 9]).iter().sum();
+    let frames = FrameSet::simulate_reading(&model, 20, 1.0, 3, PortFlux::Matched).unwrap();
+    assert_eq!(frames.matched_flux, Some(flat));
+    for f in frames.intensities.chunks_exact(19) {
+        assert!((f.iter().sum::<f64>() - flat).abs() < 1e-12);
+    }
+    let absolute = FrameSet::simulate(&model, 20, 1.0, 4).unwrap();
+    let settings = TrainingSettings {
+        epochs: 1,
+        ..TrainingSettings::default()
+    };
+    assert!(train_network(&frames, &absolute, &settings, |_| ()).is_err());
+}

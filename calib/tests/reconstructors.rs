@@ -106,3 +106,73 @@ fn gerchberg_saxton_beats_linear_on_mixtures() {
         "GS {rms_gs:.3} rad vs linear {rms_linear:.3} rad"
     );
 }
+
+/// The model compared at a total flux `F`, `y~ = F I / S`: its Jacobian against central
+/// differences of the scaled intensities.
+#[test]
+fn the_flux_matched_jacobian_is_the_derivative_of_the_scaled_model() {
+    use lantern_model::port_flux::{match_jacobian_to_flux, scale_to_flux};
+    let model = paper_model();
+    let (n, m, flux) = (19, 9, 0.7);
+    let c = draw(&mut StdRng::seed_from_u64(3), m, 0.8);
+    let (mut y, mut j) = model.jacobian(&c);
+    match_jacobian_to_flux(&mut y, &mut j, m, flux);
+    assert!((y.iter().sum::<f64>() - flux).abs() < 1e-14);
+    let scaled = |c: &[f64]| {
+        let mut y = model.intensities(c);
+        scale_to_flux(&mut y, flux);
+        y
+    };
+    let h = 1e-5;
+    let mut worst: f64 = 0.0;
+    for a in 0..m {
+        let (mut plus, mut minus) = (c.clone(), c.clone());
+        plus[a] += h;
+        minus[a] -= h;
+        let (yp, ym) = (scaled(&plus), scaled(&minus));
+        for i in 0..n {
+            worst = worst.max(((yp[i] - ym[i]) / (2.0 * h) - j[i * m + a]).abs());
+        }
+    }
+    let scale = j.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+    assert!(worst < 1e-7 * scale, "worst difference {worst:e} of {scale:e}");
+}
+
+/// Flux-matched, the linear, gradient and Gerchberg-Saxton reconstructors read the same
+/// coefficients from ports lowered alike (light lost outside the lantern's modes) as from the
+/// ports themselves; on absolute intensities the same drop reads as aberration.
+#[test]
+fn flux_matched_reconstructors_read_the_ports_shape() {
+    use lantern_model::PortFlux;
+    use lantern_model::gerchberg_saxton::{GerchbergSaxton, GsSettings};
+    let model = paper_model();
+    let cutoff = Regularisation::Cutoff { fraction: 1e-3 };
+    let linear = LinearReconstructor::calibrate_reading(&model, 1e-2, cutoff, PortFlux::Matched).unwrap();
+    let absolute = LinearReconstructor::calibrate(&model, 1e-2, cutoff).unwrap();
+    let settings = |flux| GradientSettings {
+        flux,
+        extra_starts: 4,
+        ..GradientSettings::default()
+    };
+    let gradient = GradientRetrieval::new(&model, settings(PortFlux::Matched), Some(&linear));
+    let gradient_absolute = GradientRetrieval::new(&model, settings(PortFlux::Absolute), Some(&absolute));
+    let gs = GerchbergSaxton::new(&model, GsSettings::default(), Some(&linear)).unwrap();
+    let mut rng = StdRng::seed_from_u64(21);
+    for _ in 0..5 {
+        let c = draw(&mut rng, 9, 0.5);
+        let y = model.intensities(&c);
+        let lowered: Vec<f64> = y.iter().map(|v| 0.8 * v).collect();
+        let difference = |a: Vec<f64>, b: Vec<f64>| norm(&a.iter().zip(&b).map(|(x, y)| x - y).collect::<Vec<_>>());
+        let recovered = gradient.reconstruct(&lowered).unwrap();
+        assert!(difference(recovered, c.clone()) < 1e-6, "gradient, flux-matched");
+        assert!(difference(gradient_absolute.reconstruct(&lowered).unwrap(), c.clone()) > 1e-2);
+        assert!(difference(linear.reconstruct(&lowered).unwrap(), linear.reconstruct(&y).unwrap()) < 1e-12);
+        assert!(
+            difference(
+                absolute.reconstruct(&lowered).unwrap(),
+                absolute.reconstruct(&y).unwrap()
+            ) > 1e-2
+        );
+        assert!(difference(gs.reconstruct(&lowered).unwrap(), gs.reconstruct(&y).unwrap()) < 1e-9);
+    }
+}

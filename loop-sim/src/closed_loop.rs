@@ -26,7 +26,9 @@
 //! `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`. The reconstructors read the
 //! ports normalised to the model's unaberrated flux ([`LanternWfs::signal`]): without it the
 //! residual's halo, which lowers every port alike, biases every reconstructor, and the guards can
-//! only switch the lantern off.
+//! only switch the lantern off. Each reconstructor then compares them with the model scaled alike
+//! (flux-matched, `lantern_model::port_flux`), so the sensed modes' own change of the total flux
+//! is no bias either.
 
 use std::time::Instant;
 

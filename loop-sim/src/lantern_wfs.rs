@@ -13,7 +13,10 @@
 //! paper's D/r0 = 64), a drop that no sensed-mode aberration of the model makes, and which every
 //! reconstructor would otherwise read as 0.1 to 0.2 rad of static low-order aberration for the loop
 //! to write onto the DM. A real lantern divides by its total flux for the same reason (and for the
-//! star's brightness); the sensed modes' own flux change is second order in their amplitude.
+//! star's brightness). The sensed modes change the total flux too (second order in their
+//! amplitude): the loop's reconstructors compare the signal with the model scaled to the same
+//! total flux (`lantern_model::port_flux`), so that change is left out of both sides alike
+//! instead of read as a bias.
 
 use lantern_model::dense::{Regularisation, regularised_pseudo_inverse};
 use lantern_model::zernike::ZernikeBasis;
@@ -155,21 +158,60 @@ impl LanternWfs {
     }
 
     /// How far the model at `coefficients` is from the `measured` port intensities `y`, beyond
-    /// their photon noise: `sqrt(max(0, |I - y|^2 - sum I / N_ph) / |y|^2)` with `I` the modelled
-    /// intensities, at the measured total flux when the signal is flux-normalised (Poisson counts
-    /// over `N_ph` photons have variance `I / N_ph` a port; no noise term when the ports are noise
-    /// free).
+    /// their photon noise: `sqrt(max(0, |I - y|^2 - sum_n (1 - h_n) I_n / N_ph) / |y|^2)`, with
+    /// `I` the modelled intensities (scaled to the measured total flux when the signal is
+    /// flux-normalised, as the reconstructors then compare them). Poisson counts over `N_ph`
+    /// photons have variance `I_n / N_ph` a port, and a least-squares fit keeps the part `h_n` of
+    /// port `n`'s (its leverage, the diagonal of the hat matrix of the fit's Jacobian: the sensed
+    /// modes', with the total flux as one more parameter when scaled), so a model that explains
+    /// the ports leaves about `sum_n (1 - h_n) I_n / N_ph` (no noise term when noise free).
     pub fn misfit(&self, coefficients: &[f64], measured: &[f64]) -> f64 {
-        let scale = self.flux_scale(measured);
-        let modelled: Vec<f64> = self.model.intensities(coefficients).iter().map(|m| m / scale).collect();
+        let (modelled, jacobian) = match self.photon_noise {
+            Some(_) => {
+                let (y, j) = self.model.jacobian(coefficients);
+                (y, Some(j))
+            }
+            None => (self.model.intensities(coefficients), None),
+        };
+        let total: f64 = modelled.iter().sum();
+        let scaled = self.normalise_flux && total > 0.0;
+        let scale = if scaled {
+            measured.iter().sum::<f64>() / total
+        } else {
+            1.0
+        };
         let (gap, norm) = modelled
             .iter()
             .zip(measured)
-            .fold((0.0, 0.0), |(g, n), (m, y)| (g + (m - y) * (m - y), n + y * y));
-        let noise = self.photon_noise.map_or(0.0, |(photons, _)| {
-            modelled.iter().map(|m| m.max(0.0)).sum::<f64>() / photons
+            .fold((0.0, 0.0), |(g, n), (m, y)| (g + (m * scale - y).powi(2), n + y * y));
+        let noise = self.photon_noise.zip(jacobian).map_or(0.0, |((photons, _), jacobian)| {
+            let leverage = self.leverages(&modelled, &jacobian, scaled);
+            modelled
+                .iter()
+                .zip(leverage)
+                .map(|(m, h)| (1.0 - h) * (m * scale).max(0.0))
+                .sum::<f64>()
+                / photons
         });
         ((gap - noise).max(0.0) / norm.max(f64::MIN_POSITIVE)).sqrt()
+    }
+
+    /// Each port's leverage in a least-squares fit of the model's modes (and, with `flux`, of a
+    /// scale of all ports) at intensities `y` and Jacobian `j` `[N x M]`: the diagonal of
+    /// `A A^+` with `A = [J | y]` (or `J`). Zeros (all of the noise expected) if `A` has no
+    /// singular value decomposition, which only non-finite intensities cause.
+    fn leverages(&self, y: &[f64], j: &[f64], flux: bool) -> Vec<f64> {
+        let (n, m) = (y.len(), self.model.n_modes());
+        let p = m + usize::from(flux);
+        let a: Vec<f64> = (0..n)
+            .flat_map(|i| j[i * m..(i + 1) * m].iter().copied().chain(flux.then_some(y[i])))
+            .collect();
+        match regularised_pseudo_inverse(&a, n, p, Regularisation::Cutoff { fraction: 1e-9 }) {
+            Ok(inverse) => (0..n)
+                .map(|i| (0..p).map(|k| a[i * p + k] * inverse.matrix[k * n + i]).sum())
+                .collect(),
+            Err(_) => vec![0.0; n],
+        }
     }
 
     /// Port intensities as measured: noise free, or photon counts over the photon number.

@@ -381,3 +381,57 @@ fn the_flux_guard_stops_a_lantern_that_lowers_its_coupled_flux() {
         eventual(&single)
     );
 }
+
+/// Photon noise on the ports: a least-squares fit of the `M` sensed modes and the total flux to
+/// the `N` ports keeps each port's leverage `h_n` of its noise and leaves `sum (1 - h_n) I_n / N_ph`
+/// (`N - M - 1 = 9` degrees of freedom), which the misfit guard subtracts: a lantern that its
+/// model explains reads a zero misfit about half the time (a chi-square is below its mean in 56 %
+/// of draws at 9 degrees of freedom). Subtracting the noise of all `N` ports, as if nothing were
+/// fitted, zeroed it on nearly every frame and hid a fit of the noise; `(N - M - 1) / N` of it, as
+/// if every port had the same leverage, on 84 % (the bright ports, noisiest, lead the fit).
+#[test]
+fn the_misfit_guard_expects_the_noise_a_fit_leaves() {
+    use lantern_model::PortFlux;
+    use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Poisson, StandardNormal};
+    let (pupil, dm) = pupil_and_dm();
+    let photons = 1e4;
+    let wfs = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm)
+        .unwrap()
+        .with_photon_noise(photons, 3)
+        .unwrap();
+    let model = wfs.model().clone();
+    let cutoff = Regularisation::Cutoff { fraction: 1e-3 };
+    let linear = LinearReconstructor::calibrate_reading(&model, 0.01, cutoff, PortFlux::Matched).unwrap();
+    let settings = GradientSettings {
+        flux: PortFlux::Matched,
+        extra_starts: 0,
+        ..GradientSettings::default()
+    };
+    let gradient = GradientRetrieval::new(&model, settings, Some(&linear));
+    let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+    let frames = 300;
+    let mut explained = 0;
+    for _ in 0..frames {
+        let c: Vec<f64> = (0..model.n_modes())
+            .map(|_| {
+                let v: f64 = StandardNormal.sample(&mut rng);
+                0.1 * v
+            })
+            .collect();
+        let y: Vec<f64> = model
+            .intensities(&c)
+            .iter()
+            .map(|v| Poisson::new(photons * v.max(1e-12)).unwrap().sample(&mut rng) / photons)
+            .collect();
+        if wfs.misfit(&gradient.reconstruct(&y).unwrap(), &y) == 0.0 {
+            explained += 1;
+        }
+    }
+    let fraction = f64::from(explained) / f64::from(frames);
+    assert!(
+        (0.4..0.72).contains(&fraction),
+        "zero misfit on {fraction} of the frames"
+    );
+}

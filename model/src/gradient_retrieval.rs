@@ -6,6 +6,9 @@
 //! Focal-plane intensities are nearly blind to the twin image `phi(r) -> -phi(-r)`, which flips
 //! the sign of the even modes (`Z(-r) = Z(r)`: focus, astigmatism, ...) and keeps the odd ones, so
 //! every local solution's twin is tried as a start too.
+//!
+//! With [`PortFlux::Matched`] the model is compared at the measured total flux
+//! ([`crate::port_flux`]): the misfit of the ports' shape, blind to a drop of every port alike.
 
 use faer::linalg::solvers::Solve;
 use faer::{Mat, Side};
@@ -13,7 +16,8 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::lantern_model::LanternModel;
+use crate::lantern_model::{LanternModel, Workspace};
+use crate::port_flux::{PortFlux, match_jacobian_to_flux, scale_to_flux};
 use crate::reconstructor::Reconstructor;
 
 /// How the misfit is weighted.
@@ -36,6 +40,8 @@ pub struct GradientSettings {
     pub start_radius_rad: f64,
     pub seed: u64,
     pub weighting: Weighting,
+    /// Absolute intensities, or their shape at the measured total flux.
+    pub flux: PortFlux,
 }
 
 impl Default for GradientSettings {
@@ -47,6 +53,7 @@ impl Default for GradientSettings {
             start_radius_rad: 0.6,
             seed: 1,
             weighting: Weighting::Uniform,
+            flux: PortFlux::Absolute,
         }
     }
 }
@@ -125,8 +132,16 @@ impl<'a> GradientRetrieval<'a> {
         let mut ws = model.workspace();
         let (mut y, mut j) = (vec![0.0; n], vec![0.0; n * m]);
         let misfit = |y: &[f64]| -> f64 { (0..n).map(|i| 0.5 * weights[i] * (y[i] - measured[i]).powi(2)).sum() };
+        let flux: f64 = measured.iter().sum();
+        let matched = self.settings.flux.is_matched() && flux > 0.0;
+        let evaluate = |c: &[f64], y: &mut [f64], j: &mut [f64], ws: &mut Workspace| {
+            model.jacobian_into(c, y, j, ws);
+            if matched {
+                match_jacobian_to_flux(y, j, m, flux);
+            }
+        };
         let mut c = start.to_vec();
-        model.jacobian_into(&c, &mut y, &mut j, &mut ws);
+        evaluate(&c, &mut y, &mut j, &mut ws);
         let mut chi = misfit(&y);
         let mut mu = 1e-3;
         let mut trial = vec![0.0; m];
@@ -156,6 +171,9 @@ impl<'a> GradientRetrieval<'a> {
                     trial[a] = c[a] + delta[(a, 0)];
                 }
                 model.intensities_into(&trial, &mut y_trial, &mut ws);
+                if matched {
+                    scale_to_flux(&mut y_trial, flux);
+                }
                 let chi_trial = misfit(&y_trial);
                 if chi_trial < chi {
                     let step: f64 = (0..m).map(|a| delta[(a, 0)].powi(2)).sum::<f64>().sqrt();
@@ -170,7 +188,7 @@ impl<'a> GradientRetrieval<'a> {
             if !improved {
                 break;
             }
-            model.jacobian_into(&c, &mut y, &mut j, &mut ws);
+            evaluate(&c, &mut y, &mut j, &mut ws);
         }
         (c, chi)
     }

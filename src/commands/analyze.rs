@@ -7,10 +7,10 @@ use std::path::PathBuf;
 
 use clap::{Args, Subcommand};
 use lantern_calib::{LinearReconstructor, NeuralReconstructor, Regularisation, paper_draw};
-use lantern_model::LanternModel;
 use lantern_model::Reconstructor;
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 use lantern_model::model_file::load_model;
+use lantern_model::{LanternModel, PortFlux};
 
 use crate::cli_error::CliError;
 use crate::commands::nn::load_optional_network;
@@ -99,19 +99,25 @@ pub struct Methods<'a> {
     pub network: Option<&'a NeuralReconstructor>,
     /// Gerchberg-Saxton's options.
     pub gs: GsArgs,
+    /// How the linear and gradient reconstructors read the ports (Gerchberg-Saxton's iterations
+    /// do not depend on their total flux; a network reads them as it was trained).
+    pub flux: PortFlux,
 }
 
-/// Calls `f` with every reconstructor calibrated on `model`: linear, the network if given,
-/// Gerchberg-Saxton, gradient (warm-started from the network if given, else from linear).
+/// Calls `f` with every reconstructor calibrated on `model` and reading the ports as
+/// `methods.flux` says: linear, the network if given, Gerchberg-Saxton (from linear), gradient
+/// (warm-started from the network if given, else from linear).
 pub fn with_reconstructors<T>(
     model: &LanternModel,
     methods: Methods,
     f: impl FnOnce(&[&dyn Reconstructor]) -> Result<T, CliError>,
 ) -> Result<T, CliError> {
-    let linear = LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 })?;
+    let linear =
+        LinearReconstructor::calibrate_reading(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 }, methods.flux)?;
     let settings = GradientSettings {
         extra_starts: methods.starts,
         seed: methods.seed,
+        flux: methods.flux,
         ..GradientSettings::default()
     };
     let warm_start: &dyn Reconstructor = match methods.network {
@@ -257,6 +263,7 @@ pub fn linearity(
         seed: args.methods.seed,
         network,
         gs: args.methods.gs,
+        flux: PortFlux::Absolute,
     };
     with_reconstructors(model, methods, |reconstructors| {
         for method in reconstructors {
@@ -327,6 +334,7 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         seed: args.methods.seed,
         network: network.as_ref(),
         gs: args.methods.gs,
+        flux: PortFlux::Absolute,
     };
     let study = mixed_study(&model, args.samples, args.max_rms_rad, args.bins, methods)?;
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;

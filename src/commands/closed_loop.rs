@@ -15,7 +15,7 @@ use lantern_loop::pyramid_calibration::PyramidReconstructor;
 use lantern_loop::turbulence::InfinitePhaseScreen;
 use lantern_loop::{AoSystem, Configuration, LoopRun, Scenario, StageTimes, eventual_strehl};
 use lantern_model::model_file::load_model;
-use lantern_model::{Injection, LanternModel, Reconstructor};
+use lantern_model::{Injection, LanternModel, PortFlux, Reconstructor};
 use rayon::prelude::*;
 use serde_json::json;
 
@@ -226,11 +226,26 @@ pub fn study(
     // In the loop the lantern also sees the pyramid's high-order residual, which no sensed-mode
     // screen fits: the misfit is never zero, and extra starts would be tried on every frame (so
     // no seed reaches the reconstructors).
+    let flux = if scenario.lantern.normalise_flux {
+        PortFlux::Matched
+    } else {
+        PortFlux::Absolute
+    };
+    if let Some(net) = network
+        && flux.is_matched()
+        && net.matched_flux().is_none()
+    {
+        return Err(CliError::Usage(
+            "the network reads absolute port intensities but the loop feeds them scaled to the flat flux (lantern.normalise_flux): train it with `lantern nn train --flux-matched`"
+                .into(),
+        ));
+    }
     let methods = Methods {
         starts: 0,
         seed: seeds[0],
         network,
         gs: GsArgs::default(),
+        flux,
     };
     let cells: Vec<(u64, PhotonLevel)> = seeds
         .iter()

@@ -8,7 +8,7 @@ use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use lantern_calib::{EpochRecord, FrameSet, NeuralReconstructor, TrainingSettings, stream_seed, train_network};
 use lantern_model::model_file::load_model;
-use lantern_model::{LanternModel, Reconstructor};
+use lantern_model::{LanternModel, PortFlux, Reconstructor};
 
 use crate::cli_error::CliError;
 use crate::plot::{LineAxes, Series, line_plot};
@@ -54,6 +54,10 @@ pub struct TrainArgs {
     /// Seed of the frames, the initial weights and the shuffling.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Train on the ports' shape: every frame scaled to the flat model's total flux, as the closed
+    /// loop feeds its reconstructors (the network then scales any frame so before reading it).
+    #[arg(long)]
+    pub flux_matched: bool,
 }
 
 /// A trained network and how it did.
@@ -72,9 +76,14 @@ pub fn train(model: &LanternModel, args: &TrainArgs) -> Result<Trained, CliError
     // Training and test frames from their own streams of the seed: disjoint from each other and
     // from the frames `lantern analyze` draws with the same seed.
     let train_seed = stream_seed(args.seed, "nn training frames");
-    let train_frames = FrameSet::simulate(model, args.samples, args.max_rms_rad, train_seed)?;
+    let flux = if args.flux_matched {
+        PortFlux::Matched
+    } else {
+        PortFlux::Absolute
+    };
+    let train_frames = FrameSet::simulate_reading(model, args.samples, args.max_rms_rad, train_seed, flux)?;
     let test_seed = stream_seed(args.seed, "nn test frames");
-    let test_frames = FrameSet::simulate(model, args.test_samples, args.max_rms_rad, test_seed)?;
+    let test_frames = FrameSet::simulate_reading(model, args.test_samples, args.max_rms_rad, test_seed, flux)?;
     let settings = TrainingSettings {
         hidden: args.hidden.clone(),
         epochs: args.epochs,

@@ -2,6 +2,7 @@
 //! mode, rescaled to an RMS drawn from [0, 1] rad), for the ideal and the beam-propagated lantern.
 
 use lantern_calib::TrainingSettings;
+use lantern_model::PortFlux;
 use lantern_model::gradient_retrieval::GradientSettings;
 use lantern_model::model_file::load_model;
 use serde_json::json;
@@ -37,6 +38,9 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             final_lr: TrainingSettings::default().final_learning_rate,
             weight_decay: TrainingSettings::default().weight_decay,
             seed: ctx.seed,
+            // The ideal lantern's network drives the closed-loop stage, which feeds it the ports
+            // scaled to the flat flux: it is trained on them so.
+            flux_matched: label == "ideal",
         };
         let trained = train(&model, &training)?;
         let m = model.n_modes() as f64;
@@ -54,6 +58,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             seed: ctx.seed,
             network: Some(&trained.network),
             gs: GsArgs::default(),
+            flux: PortFlux::Absolute,
         };
         let study = mixed_study(&model, ctx.recon_samples, 1.0, 10, methods)?;
         plot_mixed(&ctx.file(png), &study)?;
@@ -95,7 +100,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let markdown = format!(
         "{} random mixtures of the 9 modes, noise free. `linear`: push-pull interaction matrix \
          (0.01 rad), SVD pseudo-inverse; `nn`: the paper's network (N -> 2000 -> 100 -> 9, ReLU, Adam) \
-         trained on frames of the same draw and tested on a quarter as many others (the paper: 48,000 and 12,000); `gs`: Gerchberg-Saxton on the collapsed model, started from the linear estimate, Anderson-accelerated          to the plain iteration's fixed point (a step below {:e} rad, at most {} iterations); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
+         trained on frames of the same draw and tested on a quarter as many others (the paper: 48,000 and 12,000; the ideal lantern's network reads each frame scaled to the flat model's total flux, as the closed-loop stage feeds it); `gs`: Gerchberg-Saxton on the collapsed model, started from the linear estimate, Anderson-accelerated to the plain iteration's fixed point (a step below {:e} rad, at most {} iterations); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
          network's estimate and {} seeded extra starts (tried while the misfit is not yet zero), the best misfit kept.\n\n{rows}\nThe network on its own test set (the paper measured an RMSE of \
          9.19e-2 rad):\n\n{rows_nn}\n{figures}\
          Tables: `mixed_ideal.csv`, `mixed_bpm.csv` (residual RMS per bin of input RMS); linearity sweeps \
