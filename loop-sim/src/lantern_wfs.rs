@@ -44,6 +44,8 @@ pub struct LanternWfs {
     to_ports_active: Vec<C64>,
     /// `[K x M]`: DM commands of each of the model's modes.
     to_dm: Vec<f64>,
+    /// `[M x K]`: its least-squares inverse, the model's modes of a DM shape.
+    from_dm: Vec<f64>,
     /// Photons per frame entering the lantern's focal plane and the seed of their draws; `None`:
     /// noise-free intensities (the paper's loop).
     photon_noise: Option<(f64, u64)>,
@@ -101,11 +103,19 @@ impl LanternWfs {
             .map(|(r, i)| to_ports[r * p * p + i] * peak)
             .collect();
         let to_dm = mode_map(&model, &active, pupil.spec.diameter_m, dm)?;
+        let from_dm = regularised_pseudo_inverse(
+            &to_dm,
+            dm.n_modes(),
+            model.n_modes(),
+            Regularisation::Cutoff { fraction: 1e-6 },
+        )?
+        .matrix;
         Ok(Self {
             binning,
             active,
             to_ports_active,
             to_dm,
+            from_dm,
             photon_noise: None,
             flat_flux: model.intensities(&vec![0.0; model.n_modes()]).iter().sum(),
             normalise_flux: true,
@@ -254,6 +264,17 @@ impl LanternWfs {
         self.to_dm
             .chunks_exact(m)
             .map(|row| row.iter().zip(coefficients).map(|(t, c)| t * c).sum())
+            .collect()
+    }
+
+    /// The model's coefficients of a phase in DM modes (`[K]`), least squares through
+    /// [`Self::to_dm`]: what the lantern would read if the pupil held just that phase.
+    pub fn from_dm(&self, dm_modes: &[f64]) -> Vec<f64> {
+        let k = self.to_dm.len() / self.model.n_modes();
+        assert_eq!(dm_modes.len(), k, "DM modes");
+        self.from_dm
+            .chunks_exact(k)
+            .map(|row| row.iter().zip(dm_modes).map(|(t, c)| t * c).sum())
             .collect()
     }
 
