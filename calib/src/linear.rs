@@ -54,6 +54,15 @@ impl LinearReconstructor {
         let (n, m) = (model.n_ports(), model.n_modes());
         let reference = model.intensities(&vec![0.0; m]);
         let matched_flux = flux.is_matched().then(|| reference.iter().sum::<f64>());
+        if let Some(f) = matched_flux
+            && !(f.is_finite() && f > 0.0)
+        {
+            return Err(ModelError::Parameter {
+                name: "flat flux",
+                value: f,
+                expected: "> 0 to compare the ports at a common total flux".into(),
+            });
+        }
         let read = |c: &[f64]| {
             let mut y = model.intensities(c);
             if let Some(f) = matched_flux {

@@ -9,7 +9,7 @@
 //! This file holds the trained network for inference, single-precision matrix products with no
 //! learning framework in the loop, and its `.npz` file: `input_mean`, `input_scale` float32 [N],
 //! then `weight_0`, `bias_0`, `weight_1`, ... float32, `weight_k` of shape [inputs, outputs];
-//! a flux-matched network also `input_flux` float32 [1], the total flux each frame is scaled to.
+//! a flux-matched network also `input_flux` float64 [1], the total flux each frame is scaled to.
 
 use std::path::Path;
 
@@ -197,7 +197,7 @@ impl NeuralReconstructor {
         out.add("input_mean", &[n], &self.input_mean)?;
         out.add("input_scale", &[n], &self.input_scale)?;
         if let Some(flux) = self.matched_flux {
-            out.add("input_flux", &[1], &[flux as f32])?;
+            out.add("input_flux", &[1], &[flux])?;
         }
         for (k, layer) in self.layers.iter().enumerate() {
             out.add(
@@ -237,12 +237,12 @@ impl NeuralReconstructor {
             });
         }
         let network = Self::new(input_mean.data, input_scale.data, layers).map_err(|e| e.with_origin(&origin))?;
-        match npz.optional::<f32>("input_flux")? {
+        match npz.optional::<f64>("input_flux")? {
             None => Ok(network),
             Some(flux) => {
                 flux.require_shape(&origin, "input_flux", &[Some(1)])?;
                 network
-                    .with_matched_flux(f64::from(flux.data[0]))
+                    .with_matched_flux(flux.data[0])
                     .map_err(|e| e.with_origin(&origin))
             }
         }

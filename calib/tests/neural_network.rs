@@ -197,7 +197,7 @@ fn a_flux_matched_network_reads_the_ports_shape() {
     let path = dir.join("matched.npz");
     net.save(&path).unwrap();
     let back = NeuralReconstructor::load(&path).unwrap();
-    assert_eq!(back.matched_flux(), Some(f64::from(1.3f32)));
+    assert_eq!(back.matched_flux(), Some(1.3));
     assert!(small_network().with_matched_flux(0.0).is_err());
 
     let model = paper_model();

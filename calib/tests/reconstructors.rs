@@ -157,6 +157,16 @@ fn flux_matched_reconstructors_read_the_ports_shape() {
     let gradient = GradientRetrieval::new(&model, settings(PortFlux::Matched), Some(&linear));
     let gradient_absolute = GradientRetrieval::new(&model, settings(PortFlux::Absolute), Some(&absolute));
     let gs = GerchbergSaxton::new(&model, GsSettings::default(), Some(&linear)).unwrap();
+    // The flux-matched interaction matrix is the scaled model's Jacobian at flat (push-pull of
+    // 1e-4 rad: second order, to 1e-7 of its largest element).
+    let fine = LinearReconstructor::calibrate_reading(&model, 1e-4, cutoff, PortFlux::Matched).unwrap();
+    let (mut y0, mut j0) = model.jacobian(&[0.0; 9]);
+    let flat: f64 = y0.iter().sum();
+    lantern_model::port_flux::match_jacobian_to_flux(&mut y0, &mut j0, 9, flat);
+    let largest = j0.iter().fold(0.0f64, |s, v| s.max(v.abs()));
+    for (a, b) in fine.interaction.iter().zip(&j0) {
+        assert!((a - b).abs() < 1e-7 * largest, "{a} vs {b}");
+    }
     let mut rng = StdRng::seed_from_u64(21);
     for _ in 0..5 {
         let c = draw(&mut rng, 9, 0.5);

@@ -19,10 +19,10 @@
 //! the low pass (the lantern is ignored for that frame), so the lantern's authority over the DM is
 //! bounded by its range. A second guard asks the lantern model itself: a frame whose port
 //! intensities the model at the reconstructed `l` misses by more than `lantern_misfit_max` (beyond
-//! the photon noise), and misses by more than at the pyramid's reading `p`, ignores the lantern
-//! too; it catches the estimates that stay near the pyramid's yet are biased by a residual the
-//! lantern's few modes cannot describe, and lets a reconstructor beyond its linear range (a
-//! large NCPA) correct while it reads better than the pyramid. A third, the
+//! the photon noise) ignores the lantern too, unless a fit of the model started from `l` explains
+//! them and lies nearer `l` than `p` (a reconstructor beyond its linear range, on a large NCPA:
+//! its reading is the better one); it catches the estimates that stay near the pyramid's yet are
+//! biased by a residual the lantern's few modes cannot describe. A third, the
 //! flux guard ([`FluxGuard`]), ignores the lantern for good once the flux it couples falls below
 //! the pyramid's own: it catches a bias that the model explains too well to be seen.
 //! `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`. The reconstructors read the
@@ -68,8 +68,9 @@ pub struct ControlSpec {
     pub lantern_range_rad: f64,
     /// Frames where the lantern model at the reconstructed coefficients misses the measured port
     /// intensities by more than this fraction beyond their photon noise
-    /// ([`LanternWfs::misfit`]), and by more than at the pyramid's reading, ignore the lantern
-    /// (infinite: no such guard).
+    /// ([`LanternWfs::misfit`]) ignore the lantern, unless the model fitted from them explains
+    /// the ports within it and lies nearer them than the pyramid's reading (infinite: no such
+    /// guard).
     pub lantern_misfit_max: f64,
     /// The lantern is ignored for the rest of the run once its coupled flux, averaged over
     /// [`FLUX_WINDOW_FRAMES`] frames, falls this fraction below the pyramid's own before the
@@ -374,11 +375,19 @@ impl AoSystem {
                         / sensed.len().max(1) as f64)
                         .sqrt();
                     let in_range = disagreement <= control.lantern_range_rad;
-                    // The lantern's reading stands when its model explains the ports, or
-                    // explains them better than the pyramid's reading does (a reconstructor out
-                    // of its linear range, on an NCPA the pyramid cannot see).
-                    let fits = misfit <= control.lantern_misfit_max
-                        || misfit < self.lantern.misfit(&self.lantern.from_dm(&error), &intensities);
+                    // The lantern's reading stands when the model at it explains the ports; or,
+                    // for a reconstructor beyond its linear range (a large NCPA, which the
+                    // pyramid cannot see), when the model explains them at a fit started from
+                    // the reading and the reading is nearer that fit than the pyramid's is.
+                    let fits = misfit <= control.lantern_misfit_max || {
+                        let fit = self.lantern.fit_from(&estimate, &intensities);
+                        let fit_dm = self.lantern.to_dm(&fit);
+                        let distance = |reading: &[f64]| -> f64 {
+                            sensed.iter().zip(reading).map(|(&j, r)| (fit_dm[j] - r).powi(2)).sum()
+                        };
+                        self.lantern.misfit(&fit, &intensities) <= control.lantern_misfit_max
+                            && distance(&lantern_sensed) < distance(&pyramid_sensed)
+                    };
                     let guards = &mut run.guard_frames;
                     guards.flux += usize::from(!flux_holds);
                     guards.range += usize::from(!in_range);

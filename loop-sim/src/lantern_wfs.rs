@@ -19,8 +19,10 @@
 //! instead of read as a bias.
 
 use lantern_model::dense::{Regularisation, regularised_pseudo_inverse};
+use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+use lantern_model::port_flux::{match_jacobian_to_flux, scale_to_flux};
 use lantern_model::zernike::ZernikeBasis;
-use lantern_model::{Grid, LanternModel};
+use lantern_model::{Grid, LanternModel, PortFlux};
 use num_complex::Complex64 as C64;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -33,6 +35,9 @@ use crate::pupil::Pupil;
 /// The largest mean difference between the loop's binned aperture and the model's pupil.
 const PUPIL_TOLERANCE: f64 = 0.05;
 
+/// Levenberg-Marquardt steps of [`LanternWfs::fit_from`].
+const FIT_ITERATIONS: usize = 20;
+
 /// The lantern's optics on the loop's pupil.
 #[derive(Debug, Clone)]
 pub struct LanternWfs {
@@ -44,8 +49,6 @@ pub struct LanternWfs {
     to_ports_active: Vec<C64>,
     /// `[K x M]`: DM commands of each of the model's modes.
     to_dm: Vec<f64>,
-    /// `[M x K]`: its least-squares inverse, the model's modes of a DM shape.
-    from_dm: Vec<f64>,
     /// Photons per frame entering the lantern's focal plane and the seed of their draws; `None`:
     /// noise-free intensities (the paper's loop).
     photon_noise: Option<(f64, u64)>,
@@ -103,19 +106,11 @@ impl LanternWfs {
             .map(|(r, i)| to_ports[r * p * p + i] * peak)
             .collect();
         let to_dm = mode_map(&model, &active, pupil.spec.diameter_m, dm)?;
-        let from_dm = regularised_pseudo_inverse(
-            &to_dm,
-            dm.n_modes(),
-            model.n_modes(),
-            Regularisation::Cutoff { fraction: 1e-6 },
-        )?
-        .matrix;
         Ok(Self {
             binning,
             active,
             to_ports_active,
             to_dm,
-            from_dm,
             photon_noise: None,
             flat_flux: model.intensities(&vec![0.0; model.n_modes()]).iter().sum(),
             normalise_flux: true,
@@ -168,60 +163,94 @@ impl LanternWfs {
     }
 
     /// How far the model at `coefficients` is from the `measured` port intensities `y`, beyond
-    /// their photon noise: `sqrt(max(0, |I - y|^2 - sum_n (1 - h_n) I_n / N_ph) / |y|^2)`, with
-    /// `I` the modelled intensities (scaled to the measured total flux when the signal is
-    /// flux-normalised, as the reconstructors then compare them). Poisson counts over `N_ph`
-    /// photons have variance `I_n / N_ph` a port, and a least-squares fit keeps the part `h_n` of
-    /// port `n`'s (its leverage, the diagonal of the hat matrix of the fit's Jacobian: the sensed
-    /// modes', with the total flux as one more parameter when scaled), so a model that explains
-    /// the ports leaves about `sum_n (1 - h_n) I_n / N_ph` (no noise term when noise free).
+    /// their photon noise: `sqrt(max(0, |I - y|^2 - E) / |y|^2)`, with `I` the modelled
+    /// intensities (scaled to the measured total flux when the signal is flux-normalised, as the
+    /// reconstructors then compare them) and `E` the photon noise that a least-squares fit leaves
+    /// ([`Self::noise_residual`]; 0 when noise free). Infinite for a frame without light, which
+    /// nothing explains.
     pub fn misfit(&self, coefficients: &[f64], measured: &[f64]) -> f64 {
-        let (modelled, jacobian) = match self.photon_noise {
+        let measured_flux: f64 = measured.iter().sum();
+        if !(measured_flux.is_finite() && measured_flux > 0.0) {
+            return f64::INFINITY;
+        }
+        let m = self.model.n_modes();
+        let (mut modelled, mut jacobian) = match self.photon_noise {
             Some(_) => {
                 let (y, j) = self.model.jacobian(coefficients);
                 (y, Some(j))
             }
             None => (self.model.intensities(coefficients), None),
         };
-        let total: f64 = modelled.iter().sum();
-        let scaled = self.normalise_flux && total > 0.0;
-        let scale = if scaled {
-            measured.iter().sum::<f64>() / total
-        } else {
-            1.0
-        };
+        if self.normalise_flux {
+            match jacobian.as_mut() {
+                Some(j) => match_jacobian_to_flux(&mut modelled, j, m, measured_flux),
+                None => scale_to_flux(&mut modelled, measured_flux),
+            }
+        }
         let (gap, norm) = modelled
             .iter()
             .zip(measured)
-            .fold((0.0, 0.0), |(g, n), (m, y)| (g + (m * scale - y).powi(2), n + y * y));
-        let noise = self.photon_noise.zip(jacobian).map_or(0.0, |((photons, _), jacobian)| {
-            let leverage = self.leverages(&modelled, &jacobian, scaled);
-            modelled
-                .iter()
-                .zip(leverage)
-                .map(|(m, h)| (1.0 - h) * (m * scale).max(0.0))
-                .sum::<f64>()
-                / photons
-        });
+            .fold((0.0, 0.0), |(g, n), (i, y)| (g + (i - y) * (i - y), n + y * y));
+        let noise = self
+            .photon_noise
+            .zip(jacobian)
+            .map_or(0.0, |((photons, _), j)| self.noise_residual(&modelled, &j, photons));
         ((gap - noise).max(0.0) / norm.max(f64::MIN_POSITIVE)).sqrt()
     }
 
-    /// Each port's leverage in a least-squares fit of the model's modes (and, with `flux`, of a
-    /// scale of all ports) at intensities `y` and Jacobian `j` `[N x M]`: the diagonal of
-    /// `A A^+` with `A = [J | y]` (or `J`). Zeros (all of the noise expected) if `A` has no
-    /// singular value decomposition, which only non-finite intensities cause.
-    fn leverages(&self, y: &[f64], j: &[f64], flux: bool) -> Vec<f64> {
-        let (n, m) = (y.len(), self.model.n_modes());
-        let p = m + usize::from(flux);
-        let a: Vec<f64> = (0..n)
-            .flat_map(|i| j[i * m..(i + 1) * m].iter().copied().chain(flux.then_some(y[i])))
-            .collect();
-        match regularised_pseudo_inverse(&a, n, p, Regularisation::Cutoff { fraction: 1e-9 }) {
-            Ok(inverse) => (0..n)
-                .map(|i| (0..p).map(|k| a[i * p + k] * inverse.matrix[k * n + i]).sum())
-                .collect(),
-            Err(_) => vec![0.0; n],
-        }
+    /// The model's coefficients that best explain the `measured` ports near `start`: a few
+    /// Levenberg-Marquardt steps (`lantern_model::gradient_retrieval`, flux-matched when the
+    /// signal is normalised) from `start`, no extra starts.
+    pub fn fit_from(&self, start: &[f64], measured: &[f64]) -> Vec<f64> {
+        let settings = GradientSettings {
+            max_iterations: FIT_ITERATIONS,
+            extra_starts: 0,
+            flux: if self.normalise_flux {
+                PortFlux::Matched
+            } else {
+                PortFlux::Absolute
+            },
+            ..GradientSettings::default()
+        };
+        GradientRetrieval::new(&self.model, settings, None)
+            .solve_from(start, measured, &vec![1.0; measured.len()])
+            .0
+    }
+
+    /// The expected energy `E |r|^2` of the residual that a least-squares fit of the model's
+    /// modes leaves of Poisson noise over `photons` (variance `I_n / N_ph` a port), to first
+    /// order, at the modelled intensities `I` with Jacobian `j` `[N x M]` (flux-matched ones
+    /// when the signal is normalised): `sum_n (1 - P_nn) I_n / N_ph`, with `P = J J^+` the fit's
+    /// hat matrix; flux-matched, the scale is fixed by the measured total, which takes
+    /// `I^T (1 - P) I / (S N_ph)` more (`S = sum_n I_n`; the counts' covariance about their own
+    /// total is `(diag(I) - I I^T / S) / N_ph`). NaN if `J` has no singular value
+    /// decomposition, which only non-finite intensities cause.
+    pub fn noise_residual(&self, modelled: &[f64], j: &[f64], photons: f64) -> f64 {
+        let (n, m) = (modelled.len(), self.model.n_modes());
+        let Ok(inverse) = regularised_pseudo_inverse(j, n, m, Regularisation::Cutoff { fraction: 1e-9 }) else {
+            return f64::NAN;
+        };
+        // P applied to a port vector v: J (J^+ v).
+        let project = |v: &[f64]| -> Vec<f64> {
+            let coefficients: Vec<f64> = inverse
+                .matrix
+                .chunks_exact(n)
+                .map(|row| row.iter().zip(v).map(|(a, b)| a * b).sum())
+                .collect();
+            j.chunks_exact(m)
+                .map(|row| row.iter().zip(&coefficients).map(|(a, b)| a * b).sum())
+                .collect()
+        };
+        let leverage = |i: usize| (0..m).map(|k| j[i * m + k] * inverse.matrix[k * n + i]).sum::<f64>();
+        let kept: f64 = (0..n).map(|i| (1.0 - leverage(i)) * modelled[i].max(0.0)).sum();
+        let scale_taken = if self.normalise_flux {
+            let total: f64 = modelled.iter().sum();
+            let projected = project(modelled);
+            modelled.iter().zip(&projected).map(|(i, p)| i * (i - p)).sum::<f64>() / total
+        } else {
+            0.0
+        };
+        (kept - scale_taken) / photons
     }
 
     /// Port intensities as measured: noise free, or photon counts over the photon number.
@@ -264,17 +293,6 @@ impl LanternWfs {
         self.to_dm
             .chunks_exact(m)
             .map(|row| row.iter().zip(coefficients).map(|(t, c)| t * c).sum())
-            .collect()
-    }
-
-    /// The model's coefficients of a phase in DM modes (`[K]`), least squares through
-    /// [`Self::to_dm`]: what the lantern would read if the pupil held just that phase.
-    pub fn from_dm(&self, dm_modes: &[f64]) -> Vec<f64> {
-        let k = self.to_dm.len() / self.model.n_modes();
-        assert_eq!(dm_modes.len(), k, "DM modes");
-        self.from_dm
-            .chunks_exact(k)
-            .map(|row| row.iter().zip(dm_modes).map(|(t, c)| t * c).sum())
             .collect()
     }
 

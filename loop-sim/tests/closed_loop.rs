@@ -310,7 +310,7 @@ fn single_normalised_raw(d_over_r0: f64, frames: usize) -> ([f64; 3], usize, Opt
 }
 
 /// At D/r0 = 4 the 30-mode DM leaves a halo that lowers all the lantern's ports: read raw,
-/// the lantern passes the guards on half its frames or more (205 of 400), yet writes the flux
+/// the lantern passes the guards on half its frames or more (234 of 400), yet writes the flux
 /// drop onto the DM as low-order aberration and loses to the pyramid alone; normalised, it
 /// corrects the NCPA.
 #[test]
@@ -383,17 +383,13 @@ fn the_flux_guard_stops_a_lantern_that_lowers_its_coupled_flux() {
     );
 }
 
-/// Photon noise on the ports: a least-squares fit of the `M` sensed modes and the total flux to
-/// the `N` ports keeps each port's leverage `h_n` of its noise and leaves `sum (1 - h_n) I_n / N_ph`
-/// (`N - M - 1 = 9` degrees of freedom), which the misfit guard subtracts: a lantern that its
-/// model explains reads a zero misfit about half the time (a chi-square is below its mean in 56 %
-/// of draws at 9 degrees of freedom). Subtracting the noise of all `N` ports, as if nothing were
-/// fitted, zeroed it on nearly every frame and hid a fit of the noise; `(N - M - 1) / N` of it, as
-/// if every port had the same leverage, on 84 % (the bright ports, noisiest, lead the fit).
+/// Photon noise on the ports: the residual a flux-matched least-squares fit of the sensed modes
+/// leaves has the energy the misfit guard expects of it ([`LanternWfs::noise_residual`]), the mean
+/// over 400 noisy frames within three standard errors; subtracting all of the noise, as if nothing
+/// were fitted, expects twice as much. A frame without light has an infinite misfit.
 #[test]
 fn the_misfit_guard_expects_the_noise_a_fit_leaves() {
-    use lantern_model::PortFlux;
-    use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+    use lantern_model::port_flux::match_jacobian_to_flux;
     use rand::SeedableRng;
     use rand_distr::{Distribution, Poisson, StandardNormal};
     let (pupil, dm) = pupil_and_dm();
@@ -403,19 +399,12 @@ fn the_misfit_guard_expects_the_noise_a_fit_leaves() {
         .with_photon_noise(photons, 3)
         .unwrap();
     let model = wfs.model().clone();
-    let cutoff = Regularisation::Cutoff { fraction: 1e-3 };
-    let linear = LinearReconstructor::calibrate_reading(&model, 0.01, cutoff, PortFlux::Matched).unwrap();
-    let settings = GradientSettings {
-        flux: PortFlux::Matched,
-        extra_starts: 0,
-        ..GradientSettings::default()
-    };
-    let gradient = GradientRetrieval::new(&model, settings, Some(&linear));
+    let m = model.n_modes();
     let mut rng = rand::rngs::StdRng::seed_from_u64(9);
-    let frames = 300;
-    let mut explained = 0;
+    let frames = 400;
+    let (mut gaps, mut expected, mut all_noise) = (Vec::new(), 0.0, 0.0);
     for _ in 0..frames {
-        let c: Vec<f64> = (0..model.n_modes())
+        let c: Vec<f64> = (0..m)
             .map(|_| {
                 let v: f64 = StandardNormal.sample(&mut rng);
                 0.1 * v
@@ -426,23 +415,31 @@ fn the_misfit_guard_expects_the_noise_a_fit_leaves() {
             .iter()
             .map(|v| Poisson::new(photons * v.max(1e-12)).unwrap().sample(&mut rng) / photons)
             .collect();
-        if wfs.misfit(&gradient.reconstruct(&y).unwrap(), &y) == 0.0 {
-            explained += 1;
-        }
+        let fit = wfs.fit_from(&c, &y);
+        let (mut modelled, mut j) = model.jacobian(&fit);
+        match_jacobian_to_flux(&mut modelled, &mut j, m, y.iter().sum());
+        gaps.push(modelled.iter().zip(&y).map(|(a, b)| (a - b).powi(2)).sum::<f64>());
+        expected += wfs.noise_residual(&modelled, &j, photons) / f64::from(frames);
+        all_noise += modelled.iter().sum::<f64>() / photons / f64::from(frames);
     }
-    let fraction = f64::from(explained) / f64::from(frames);
+    let mean = gaps.iter().sum::<f64>() / f64::from(frames);
+    let spread = (gaps.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / f64::from(frames - 1)).sqrt();
+    let standard_error = spread / f64::from(frames).sqrt();
     assert!(
-        (0.4..0.72).contains(&fraction),
-        "zero misfit on {fraction} of the frames"
+        (mean - expected).abs() < 3.0 * standard_error,
+        "residual energy {mean:e} +- {standard_error:e}, expected {expected:e}"
     );
+    assert!(all_noise - mean > 10.0 * standard_error, "{all_noise:e} vs {mean:e}");
+    assert_eq!(wfs.misfit(&vec![0.0; m], &vec![0.0; model.n_ports()]), f64::INFINITY);
 }
 
-/// No guard caps the NCPA the lantern can correct: with 0.8 rad of focus NCPA (beyond the range
-/// guard's 0.6 rad disagreement) at D/r0 = 2 at the sensing wavelength, the linear and gradient
-/// loops (flux-matched, as `lantern loop` runs them) write all but at most 0.08 rad of it onto
-/// the DM over 1000 frames: the focus the multi-WFS DM holds beyond the pyramid alone's.
+/// No guard caps the NCPA the lantern can correct: with 0.8 rad of focus NCPA (beyond the linear
+/// reconstructor's linear range, where the model at its reading misses the ports) at D/r0 = 2 at
+/// the sensing wavelength, the linear and gradient loops (flux-matched, as `lantern loop` runs
+/// them) write all but at most 0.08 rad of it onto the DM over 1000 frames (the focus the
+/// multi-WFS DM holds at the end beyond the pyramid alone's), no guard setting a frame aside.
 #[test]
-fn the_lantern_corrects_an_ncpa_beyond_the_range_guard() {
+fn the_lantern_corrects_a_large_ncpa_beyond_its_linear_range() {
     use lantern_model::PortFlux;
     use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
     let mut system = system();

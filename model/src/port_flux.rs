@@ -28,10 +28,10 @@ impl PortFlux {
 }
 
 /// Scales `intensities` in place to the total `flux`; left as they are when they hold no light
-/// (a zero or negative total, which no scale can bring to `flux`).
+/// (a zero or negative total, which no scale can bring to `flux`) or a non-finite total.
 pub fn scale_to_flux(intensities: &mut [f64], flux: f64) {
     let total: f64 = intensities.iter().sum();
-    if total > 0.0 {
+    if total > 0.0 && total.is_finite() {
         let scale = flux / total;
         for v in intensities {
             *v *= scale;
@@ -40,10 +40,11 @@ pub fn scale_to_flux(intensities: &mut [f64], flux: f64) {
 }
 
 /// The model intensities `y` `[N]` and Jacobian `j` `[N x M]` (of `m` modes, row-major) made the
-/// model's at the total `flux` (module doc), in place; left as they are when `y` holds no light.
+/// model's at the total `flux` (module doc), in place; left as they are when `y` holds no light
+/// or a non-finite total.
 pub fn match_jacobian_to_flux(y: &mut [f64], j: &mut [f64], m: usize, flux: f64) {
     let total: f64 = y.iter().sum();
-    if total <= 0.0 {
+    if !(total > 0.0 && total.is_finite()) {
         return;
     }
     let mut column_sums = vec![0.0; m];
