@@ -20,8 +20,8 @@
 //! bounded by its range. A second guard asks the lantern model itself: a frame whose port
 //! intensities the model at the reconstructed `l` misses by more than `lantern_misfit_max` (beyond
 //! the photon noise) ignores the lantern too, unless a fit of the model started from `l` explains
-//! them and lies nearer `l` than `p` (a reconstructor beyond its linear range, on a large NCPA:
-//! its reading is the better one); it catches the estimates that stay near the pyramid's yet are
+//! them and lies within `lantern_range_rad` of `l` and nearer `l` than `p` (a reconstructor beyond
+//! its linear range, on a large NCPA: its reading is the better one); it catches the estimates that stay near the pyramid's yet are
 //! biased by a residual the lantern's few modes cannot describe. A third, the
 //! flux guard ([`FluxGuard`]), ignores the lantern for good once the flux it couples falls below
 //! the pyramid's own: it catches a bias that the model explains too well to be seen.
@@ -68,8 +68,9 @@ pub struct ControlSpec {
     pub lantern_range_rad: f64,
     /// Frames where the lantern model at the reconstructed coefficients misses the measured port
     /// intensities by more than this fraction beyond their photon noise
-    /// ([`LanternWfs::misfit`]) ignore the lantern, unless the model fitted from them explains
-    /// the ports within it and lies nearer them than the pyramid's reading (infinite: no such
+    /// ([`LanternWfs::misfit`]) ignore the lantern, unless the model fitted from the lantern's
+    /// reading explains the ports within it and lies within `lantern_range_rad` (RMS over the
+    /// sensed modes) of that reading and nearer it than the pyramid's reading (infinite: no such
     /// guard).
     pub lantern_misfit_max: f64,
     /// The lantern is ignored for the rest of the run once its coupled flux, averaged over
@@ -378,15 +379,18 @@ impl AoSystem {
                     // The lantern's reading stands when the model at it explains the ports; or,
                     // for a reconstructor beyond its linear range (a large NCPA, which the
                     // pyramid cannot see), when the model explains them at a fit started from
-                    // the reading and the reading is nearer that fit than the pyramid's is.
+                    // the reading, the reading is within the lantern's range of that fit, and
+                    // nearer it than the pyramid's reading is.
                     let fits = misfit <= control.lantern_misfit_max || {
                         let fit = self.lantern.fit_from(&estimate, &intensities);
                         let fit_dm = self.lantern.to_dm(&fit);
                         let distance = |reading: &[f64]| -> f64 {
                             sensed.iter().zip(reading).map(|(&j, r)| (fit_dm[j] - r).powi(2)).sum()
                         };
+                        let lantern_distance = distance(&lantern_sensed);
                         self.lantern.misfit(&fit, &intensities) <= control.lantern_misfit_max
-                            && distance(&lantern_sensed) < distance(&pyramid_sensed)
+                            && lantern_distance <= control.lantern_range_rad.powi(2) * sensed.len() as f64
+                            && lantern_distance < distance(&pyramid_sensed)
                     };
                     let guards = &mut run.guard_frames;
                     guards.flux += usize::from(!flux_holds);

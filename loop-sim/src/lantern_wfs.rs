@@ -167,7 +167,7 @@ impl LanternWfs {
     /// intensities (scaled to the measured total flux when the signal is flux-normalised, as the
     /// reconstructors then compare them) and `E` the photon noise that a least-squares fit leaves
     /// ([`Self::noise_residual`]; 0 when noise free). Infinite for a frame without light, which
-    /// nothing explains.
+    /// nothing explains, and for a non-finite reading.
     pub fn misfit(&self, coefficients: &[f64], measured: &[f64]) -> f64 {
         let measured_flux: f64 = measured.iter().sum();
         if !(measured_flux.is_finite() && measured_flux > 0.0) {
@@ -195,7 +195,13 @@ impl LanternWfs {
             .photon_noise
             .zip(jacobian)
             .map_or(0.0, |((photons, _), j)| self.noise_residual(&modelled, &j, photons));
-        ((gap - noise).max(0.0) / norm.max(f64::MIN_POSITIVE)).sqrt()
+        let misfit = ((gap - noise).max(0.0) / norm.max(f64::MIN_POSITIVE)).sqrt();
+        // A NaN (a non-finite reading or noise term) would pass `max(0)` as a perfect fit.
+        if gap.is_finite() && noise.is_finite() {
+            misfit
+        } else {
+            f64::INFINITY
+        }
     }
 
     /// The model's coefficients that best explain the `measured` ports near `start`: a few

@@ -418,8 +418,18 @@ fn the_misfit_guard_expects_the_noise_a_fit_leaves() {
         let fit = wfs.fit_from(&c, &y);
         let (mut modelled, mut j) = model.jacobian(&fit);
         match_jacobian_to_flux(&mut modelled, &mut j, m, y.iter().sum());
-        gaps.push(modelled.iter().zip(&y).map(|(a, b)| (a - b).powi(2)).sum::<f64>());
-        expected += wfs.noise_residual(&modelled, &j, photons) / f64::from(frames);
+        let gap = modelled.iter().zip(&y).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+        let noise = wfs.noise_residual(&modelled, &j, photons);
+        // The guard's misfit is this gap beyond this noise, relative to the ports.
+        let norm: f64 = y.iter().map(|v| v * v).sum();
+        let misfit = ((gap - noise).max(0.0) / norm).sqrt();
+        assert!(
+            (wfs.misfit(&fit, &y) - misfit).abs() < 1e-12,
+            "{} vs {misfit}",
+            wfs.misfit(&fit, &y)
+        );
+        gaps.push(gap);
+        expected += noise / f64::from(frames);
         all_noise += modelled.iter().sum::<f64>() / photons / f64::from(frames);
     }
     let mean = gaps.iter().sum::<f64>() / f64::from(frames);
@@ -476,5 +486,6 @@ fn the_lantern_corrects_a_large_ncpa_beyond_its_linear_range() {
             rad.abs() <= 0.08,
             "{name}: {rad} rad of the NCPA left, guards {guards:?}; all: {left:?}"
         );
+        assert!(!guards.any(), "{name}: a guard acted: {left:?}");
     }
 }
