@@ -34,6 +34,30 @@ fn succeeds(out: std::process::Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// `lantern nn train` for one epoch on `samples` frames of `model` (a sixth as many to test),
+/// flux-matched or on absolute intensities, into `out`.
+fn train_one_epoch(model: &std::path::Path, out: &std::path::Path, samples: usize, flux_matched: bool) {
+    let (samples, tests) = (samples.to_string(), (samples / 6).max(1).to_string());
+    let mut args = vec![
+        "nn",
+        "train",
+        "--model",
+        model.to_str().unwrap(),
+        "--samples",
+        &samples,
+        "--test-samples",
+        &tests,
+        "--epochs",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    if flux_matched {
+        args.push("--flux-matched");
+    }
+    succeeds(lantern(&args));
+}
+
 #[test]
 fn loop_runs_with_the_command_lines_overrides() {
     let dir = scratch("loop");
@@ -49,21 +73,7 @@ fn loop_runs_with_the_command_lines_overrides() {
         "--out",
         &s(&model),
     ]));
-    succeeds(lantern(&[
-        "nn",
-        "train",
-        "--model",
-        &s(&model),
-        "--samples",
-        "300",
-        "--test-samples",
-        "50",
-        "--epochs",
-        "1",
-        "--flux-matched",
-        "--out",
-        &s(&net),
-    ]));
+    train_one_epoch(&model, &net, 300, true);
     let printed = succeeds(lantern(&[
         "loop",
         "--config",
@@ -107,20 +117,7 @@ fn loop_runs_with_the_command_lines_overrides() {
 
     // A network trained on absolute intensities does not read what the loop feeds it.
     let absolute = dir.join("absolute.npz");
-    succeeds(lantern(&[
-        "nn",
-        "train",
-        "--model",
-        &s(&model),
-        "--samples",
-        "100",
-        "--test-samples",
-        "20",
-        "--epochs",
-        "1",
-        "--out",
-        &s(&absolute),
-    ]));
+    train_one_epoch(&model, &absolute, 100, false);
     assert_refused(
         &lantern(&[
             "loop",

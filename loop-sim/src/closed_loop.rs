@@ -368,13 +368,7 @@ impl AoSystem {
                     let lantern_dm = self.lantern.to_dm(&estimate);
                     let pyramid_sensed: Vec<f64> = sensed.iter().map(|&j| error[j]).collect();
                     let lantern_sensed: Vec<f64> = sensed.iter().map(|&j| lantern_dm[j]).collect();
-                    let disagreement = (pyramid_sensed
-                        .iter()
-                        .zip(&lantern_sensed)
-                        .map(|(p, l)| (p - l).powi(2))
-                        .sum::<f64>()
-                        / sensed.len().max(1) as f64)
-                        .sqrt();
+                    let disagreement = rms_difference(&pyramid_sensed, &lantern_sensed);
                     let in_range = disagreement <= control.lantern_range_rad;
                     // The lantern's reading stands when the model at it explains the ports; or,
                     // for a reconstructor beyond its linear range (a large NCPA, which the
@@ -384,13 +378,11 @@ impl AoSystem {
                     let fits = misfit <= control.lantern_misfit_max || {
                         let fit = self.lantern.fit_from(&estimate, &intensities);
                         let fit_dm = self.lantern.to_dm(&fit);
-                        let distance = |reading: &[f64]| -> f64 {
-                            sensed.iter().zip(reading).map(|(&j, r)| (fit_dm[j] - r).powi(2)).sum()
-                        };
-                        let lantern_distance = distance(&lantern_sensed);
+                        let fit_sensed: Vec<f64> = sensed.iter().map(|&j| fit_dm[j]).collect();
+                        let lantern_distance = rms_difference(&fit_sensed, &lantern_sensed);
                         self.lantern.misfit(&fit, &intensities) <= control.lantern_misfit_max
-                            && lantern_distance <= control.lantern_range_rad.powi(2) * sensed.len() as f64
-                            && lantern_distance < distance(&pyramid_sensed)
+                            && lantern_distance <= control.lantern_range_rad
+                            && lantern_distance < rms_difference(&fit_sensed, &pyramid_sensed)
                     };
                     let guards = &mut run.guard_frames;
                     guards.flux += usize::from(!flux_holds);
@@ -419,6 +411,13 @@ impl AoSystem {
         run.lantern_tripped_at = flux_guard.tripped_at();
         Ok(run)
     }
+}
+
+/// RMS of `a - b` over their elements (0 for none): how far two readings of the sensed modes
+/// are apart.
+fn rms_difference(a: &[f64], b: &[f64]) -> f64 {
+    let squared: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum();
+    (squared / a.len().max(1) as f64).sqrt()
 }
 
 /// Mean over the last 400 frames, or the last 40 % of shorter runs (the paper's eventual Strehl).

@@ -130,22 +130,14 @@ impl LanternWfs {
         measured.iter().sum::<f64>() / self.flat_flux
     }
 
-    /// The factor [`Self::signal`] applies to the `measured` ports: the unaberrated model's total
-    /// flux over theirs (1 when not normalised, or when no light reached the ports).
-    fn flux_scale(&self, measured: &[f64]) -> f64 {
-        let coupled = self.coupled_fraction(measured);
-        if self.normalise_flux && coupled > 0.0 {
-            1.0 / coupled
-        } else {
-            1.0
-        }
-    }
-
     /// What the reconstructors read: the `measured` ports scaled to the unaberrated model's total
     /// flux (module doc), or as measured without flux normalisation.
     pub fn signal(&self, measured: &[f64]) -> Vec<f64> {
-        let scale = self.flux_scale(measured);
-        measured.iter().map(|y| y * scale).collect()
+        let mut signal = measured.to_vec();
+        if self.normalise_flux {
+            scale_to_flux(&mut signal, self.flat_flux);
+        }
+        signal
     }
 
     /// Port counts drawn from Poisson laws of mean `photons x intensity` each frame (from `seed`),
