@@ -32,6 +32,20 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
+/// The colour of a closed-loop configuration or a reconstructor, the same in every plot: a series
+/// named `single`, `linear`, `nn`, `gs` or `gradient` (or beginning `name:`, a guard's note
+/// after it) takes it. Other series take the palette's colour of their position.
+fn named_colour(name: &str) -> Option<RGBColor> {
+    match name.split(':').next()? {
+        "single" => Some(BLACK),
+        "linear" => Some(RGBColor(31, 119, 180)),
+        "nn" => Some(RGBColor(255, 127, 14)),
+        "gs" => Some(RGBColor(44, 160, 44)),
+        "gradient" => Some(RGBColor(214, 39, 40)),
+        _ => None,
+    }
+}
+
 /// Axis labels and scale of a line plot.
 pub struct LineAxes<'a> {
     pub title: &'a str,
@@ -67,10 +81,10 @@ pub fn line_plot(path: &Path, axes: &LineAxes, series: &[Series]) -> Result<(), 
 /// How the series of a panel grid are told apart.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PanelStyle {
-    /// The first series bold and black, the others thin, no legend (the injected mode against the
-    /// cross-talk of a linearity curve).
+    /// The first series bold and black, the others thin, a legend telling the two apart (the
+    /// injected mode against the cross-talk of a linearity curve).
     HighlightFirst,
-    /// Series `i` in the colour [`line_plot`] gives series `i`, with a legend in every panel.
+    /// Each series in the colour [`line_plot`] gives it, with a legend in every panel.
     Legend,
 }
 
@@ -131,22 +145,40 @@ fn draw_lines(
                 let (color, width) = match (highlight_first, i) {
                     (true, 0) => (BLACK.to_rgba(), 3),
                     (true, _) => (Palette99::pick(i).mix(0.6), 1),
-                    (false, _) => (Palette99::pick(i).to_rgba(), 2),
+                    (false, _) => (
+                        named_colour(&s.name).map_or(Palette99::pick(i).to_rgba(), |c| c.to_rgba()),
+                        2,
+                    ),
                 };
-                chart
+                let drawn = chart
                     .draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(width)))
-                    .map_err(|e| plot_error(path, e))?
-                    .label(s.name.clone())
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                    .map_err(|e| plot_error(path, e))?;
+                // A highlighted panel's legend tells the bold series from the rest.
+                let label = match (highlight_first, i) {
+                    (false, _) => Some(s.name.clone()),
+                    (true, 0) => Some("injected mode".to_string()),
+                    (true, 1) => Some("other modes".to_string()),
+                    (true, _) => None,
+                };
+                if let Some(label) = label {
+                    drawn.label(label).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width.max(2)))
+                    });
+                }
                 if s.points.len() <= 60 && !highlight_first {
                     chart
                         .draw_series(s.points.iter().map(|&p| Circle::new(p, 4, color.filled())))
                         .map_err(|e| plot_error(path, e))?;
                 }
             }
-            if series.len() > 1 && !highlight_first {
+            if series.len() > 1 {
                 chart
                     .configure_series_labels()
+                    .position(if highlight_first {
+                        SeriesLabelPosition::UpperLeft
+                    } else {
+                        SeriesLabelPosition::MiddleRight
+                    })
                     .label_font((SANS, labels))
                     .background_style(WHITE.mix(0.85))
                     .border_style(BLACK)

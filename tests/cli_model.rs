@@ -256,6 +256,85 @@ fn coarse_paper(dir: &std::path::Path, extra: &[&str]) -> std::process::Output {
     lantern(&args)
 }
 
+/// What headless Chromium sees of a page once it has loaded.
+struct Rendered {
+    /// Each image's natural width and height (0 x 0: it did not decode).
+    images: Vec<(u64, u64)>,
+    /// Each table's body rows.
+    table_rows: Vec<u64>,
+}
+
+/// The page rendered in headless Chromium. `None` where no Chromium is installed, unless `LANTERN_REQUIRE_CHROMIUM` is
+/// set (CI sets it, so that there the check fails rather than skips).
+fn rendered_in_chromium(page: &std::path::Path) -> Option<Rendered> {
+    let browser = ["chromium", "chromium-browser"].into_iter().find(|b| {
+        std::process::Command::new(b)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    });
+    let Some(browser) = browser else {
+        assert!(
+            std::env::var_os("LANTERN_REQUIRE_CHROMIUM").is_none(),
+            "LANTERN_REQUIRE_CHROMIUM is set but no chromium is on PATH"
+        );
+        eprintln!("no chromium on PATH: the report is not rendered (LANTERN_REQUIRE_CHROMIUM makes this an error)");
+        return None;
+    };
+    // A copy of the page that writes what it sees into itself once loaded.
+    let probe = "<script>window.addEventListener('load', () => { \
+        const images = [...document.images].map(i => [i.naturalWidth, i.naturalHeight]); \
+        const tables = [...document.querySelectorAll('table')].map(t => t.querySelectorAll('tbody tr').length); \
+        const pre = document.createElement('pre'); pre.id = 'rendered'; \
+        pre.textContent = JSON.stringify({images, tables}); document.body.appendChild(pre); });</script>";
+    let html = std::fs::read_to_string(page).unwrap();
+    let copy = page.with_extension("probe.html");
+    std::fs::write(&copy, html.replace("</body>", &format!("{probe}</body>"))).unwrap();
+    let profile = page.with_extension("chromium-profile");
+    let out = std::process::Command::new(browser)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--disable-quic",
+            "--no-first-run",
+            "--disable-background-networking",
+            "--disable-component-update",
+            "--disable-sync",
+            "--virtual-time-budget=20000",
+            "--dump-dom",
+        ])
+        .arg(format!("--user-data-dir={}", profile.display()))
+        .arg(format!("file://{}", std::fs::canonicalize(&copy).unwrap().display()))
+        .output()
+        .unwrap();
+    let dom = String::from_utf8_lossy(&out.stdout);
+    let json = dom
+        .split_once("<pre id=\"rendered\">")
+        .and_then(|(_, rest)| rest.split_once("</pre>"))
+        .map(|(json, _)| json.replace("&amp;", "&"))
+        .unwrap_or_else(|| {
+            panic!(
+                "chromium did not render the page: {}",
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
+    let seen: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let images = seen["images"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|wh| (wh[0].as_u64().unwrap(), wh[1].as_u64().unwrap()))
+        .collect();
+    let table_rows = seen["tables"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_u64().unwrap())
+        .collect();
+    Some(Rendered { images, table_rows })
+}
+
 #[test]
 fn paper_job_writes_its_report_and_figures() {
     let dir = scratch("paper");
@@ -287,6 +366,7 @@ fn paper_job_writes_its_report_and_figures() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in [
         "report.md",
+        "report.html",
         "summary.json",
         "lantern_model.npz",
         "lantern_model.json",
@@ -320,6 +400,27 @@ fn paper_job_writes_its_report_and_figures() {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 100, "{f}");
     }
     assert!(report.contains("## Lantern design") && report.contains("![convergence](design/convergence.png)"));
+    // report.html: the same report on one page, every figure embedded, nothing linked.
+    let page = std::fs::read_to_string(dir.join("report.html")).unwrap();
+    let figures = report.matches("![").count();
+    let tables = report.matches("\n|---|").count();
+    assert!(figures >= 10 && tables >= 5, "{figures} figures, {tables} tables");
+    assert_eq!(page.matches("<img src=\"data:image/png;base64,").count(), figures);
+    assert_eq!(page.matches("<img ").count(), figures);
+    assert_eq!(page.matches("<table>").count(), tables);
+    if let Some(Rendered {
+        images,
+        table_rows: rows,
+    }) = rendered_in_chromium(&dir.join("report.html"))
+    {
+        assert_eq!(images.len(), figures, "{images:?}");
+        assert!(
+            images.iter().all(|&(w, h)| w > 0 && h > 0),
+            "a figure does not decode: {images:?}"
+        );
+        assert_eq!(rows.len(), tables, "{rows:?}");
+        assert!(rows.iter().all(|&r| r > 0), "a table has no rows: {rows:?}");
+    }
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     let lantern_stage = &summary["Lantern model"];

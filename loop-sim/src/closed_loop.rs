@@ -420,13 +420,18 @@ fn rms_difference(a: &[f64], b: &[f64]) -> f64 {
     (squared / a.len().max(1) as f64).sqrt()
 }
 
-/// Mean over the last 400 frames, or the last 40 % of shorter runs (the paper's eventual Strehl).
-pub fn eventual_strehl(strehl: &[f64]) -> f64 {
-    let tail = if strehl.len() >= 1000 {
+/// How many final frames of a run of `frames` the eventual Strehl averages: the last 400 (the
+/// paper's), or the last 40 % of shorter runs.
+pub fn eventual_frames(frames: usize) -> usize {
+    if frames >= 1000 {
         400
     } else {
-        ((strehl.len() as f64 * 0.4).round() as usize).max(1)
-    };
-    let tail = &strehl[strehl.len().saturating_sub(tail)..];
+        ((frames as f64 * 0.4).round() as usize).max(1)
+    }
+}
+
+/// Mean over the last [`eventual_frames`] frames (the paper's eventual Strehl).
+pub fn eventual_strehl(strehl: &[f64]) -> f64 {
+    let tail = &strehl[strehl.len().saturating_sub(eventual_frames(strehl.len()))..];
     tail.iter().sum::<f64>() / tail.len() as f64
 }

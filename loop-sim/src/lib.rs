@@ -20,7 +20,9 @@ pub mod temporal_filter;
 pub mod turbulence;
 pub mod von_karman;
 
-pub use closed_loop::{AoSystem, Configuration, ControlSpec, GuardFrames, LoopRun, StageTimes, eventual_strehl};
+pub use closed_loop::{
+    AoSystem, Configuration, ControlSpec, GuardFrames, LoopRun, StageTimes, eventual_frames, eventual_strehl,
+};
 pub use error::{LoopError, Result};
 pub use lantern_calib;
 pub use scenario::Scenario;

@@ -388,8 +388,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
         .iter()
         .zip(&titles)
         .map(|(&d, title)| {
-            // One series per configuration, in the order of the eventual-Strehl plot, so that a
-            // configuration keeps its colour in both.
+            // One series per configuration, each in its own colour in every plot.
             let series = configs
                 .iter()
                 .map(|c| Series {
@@ -463,7 +462,10 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
     line_plot(
         &out.join("eventual_strehl.png"),
         &LineAxes {
-            title: &format!("Eventual Strehl (mean of the last 400 frames){first}"),
+            title: &format!(
+                "Eventual Strehl (mean of the last {} frames){first}",
+                lantern_loop::eventual_frames(scenario.control.frames)
+            ),
             x_label: &x_label,
             y_label: "Strehl",
             log_y: false,

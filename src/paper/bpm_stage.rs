@@ -6,7 +6,7 @@ use lantern_model::bpm_basis::{BasisRun, save_basis};
 use lantern_model::lantern_geometry::LanternGeometry;
 use serde_json::json;
 
-use super::{Context, Section};
+use super::{Context, Section, figure};
 use crate::cli_error::CliError;
 use crate::commands::bpm::{branch_in_doubt, report, solves_description};
 use crate::commands::model::{build_from_basis_file, flat_jacobian_singular_values, save_with_card};
@@ -82,8 +82,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
          | largest phase change of an extrapolated entrance-mode coefficient between the solves | {phase_change:.3} rad |{branch}\n\n\
          The scheme conserves the power exactly; what a port lacks at the entrance went into the absorbing \
          layers (docs/validation.md).\n\n\
-         ![entrance fields](bpm_basis_intensities.png)\n\n![power along z](bpm_basis_power_along_z.png)\n\n\
-         Files: `bpm_basis.npz` (fields, x_um, y_um, power_along_z, z_um), `bpm_basis.json`, `bpm_lantern_model.npz`.\n",
+         {figures}Files: `bpm_basis.npz` (fields, x_um, y_um, power_along_z, z_um), `bpm_basis.json`, `bpm_lantern_model.npz`.\n",
         ports.len(),
         ctx.bpm.width_um,
         ctx.bpm.dx_um,
@@ -98,6 +97,19 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         s[0],
         s[s.len() - 1],
         s[0] / s[s.len() - 1],
+        figures = [
+            figure(
+                "entrance fields",
+                "bpm_basis_intensities.png",
+                "Each port's field at the entrance after beam propagation from its single-mode core: the BPM counterpart of the ideal lantern's basis (the paper's lantern is lightbeam's).",
+            ),
+            figure(
+                "power along z",
+                "bpm_basis_power_along_z.png",
+                "Each port's power along the taper: the scheme is unitary, so what leaves the guide goes only into the absorbing layer.",
+            ),
+        ]
+        .concat(),
     );
     Ok(Section {
         title: "BPM lantern".into(),

@@ -14,7 +14,7 @@ use lantern_model::model_file::save_model;
 use lantern_model::{Injection, LanternModel};
 use serde_json::json;
 
-use super::{Context, Section};
+use super::{Context, Section, figure};
 use crate::cli_error::CliError;
 use crate::commands::calib::{
     BasisChoice, PlanSettings, make_plan, relative_uncertainty, study, study_table, write_fit,
@@ -144,15 +144,27 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
          over Noll 20..{HIGHER_ORDER_LAST_NOLL} of the RMS given), median / worst.\n\n{table}\n\
          The default fit's relative uncertainty of A: {:.2e}.\n\n\
          Solver study (random {ports}-port problems, one trial; `lantern calib study` for more):\n\n{}\n\
-         ![error against read noise](characterization/study_noise.png)\n\n![error against probes](characterization/study_probes.png)\n\n\
-         Files: `characterization/A.npy`, `A_sigma.npy`, `A_covariance.npy`, `A.json` (the BPM bench, entrance basis), \
+         {figures}Files: `characterization/A.npy`, `A_sigma.npy`, `A_covariance.npy`, `A.json` (the BPM bench, entrance basis), \
          `fitted_lantern.npz`, `study.csv`, `study_noise.png`, `study_probes.png`.\n",
         2 * n * n,
         default.elements - DEFAULT_EXTRA_ELEMENTS,
         TEST_RMS_RAD.0,
         TEST_RMS_RAD.1,
         relative_uncertainty(&default.fit),
-        study_table(&rows)
+        study_table(&rows),
+        figures = [
+            figure(
+                "error against read noise",
+                "characterization/study_noise.png",
+                "The fitted matrix's error against the read noise, each solver with and without refinement; the paper publishes no error figure for its solver (`paper`).",
+            ),
+            figure(
+                "error against probes",
+                "characterization/study_probes.png",
+                "The same error against the number of probes at 1 % read noise: more probes average the noise down.",
+            ),
+        ]
+        .concat(),
     );
     let summary_of = |f: &BenchFit| {
         json!({

@@ -5,7 +5,7 @@
 use lantern_design::{DesignConfig, Fidelity};
 use serde_json::json;
 
-use super::{Context, Section};
+use super::{Context, Section, figure};
 use crate::cli_error::CliError;
 use crate::commands::design::optimize;
 
@@ -61,8 +61,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
          Figures at {photons:.0e} photons per frame; the quantum limit of the 9 modes is {quantum:.3e} rad.\n\n\
          {table}\nBest design: {best}. CRB of the paper's lantern over the best one's on the full model: \
          **{ratio:.2}x** (the target is 2x at equal or higher throughput).\n\n\
-         ![convergence](design/convergence.png)\n\n![layouts](design/layouts.png)\n\n\
-         Files: `design/best.toml` (for `lantern bpm`), `design/best_design.toml`, `design/report.json`, \
+         {figures}Files: `design/best.toml` (for `lantern bpm`), `design/best_design.toml`, `design/report.json`, \
          `design/evaluations.csv`.\n",
         method = config.search.method,
         evaluations = report["search"]["evaluations"],
@@ -79,6 +78,19 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         photons = config.merit.photons,
         quantum = report["quantum_limit_rad"].as_f64().unwrap_or(f64::NAN),
         best = parameters.join(", "),
+        figures = [
+            figure(
+                "convergence",
+                "design/convergence.png",
+                "The objective of each evaluation of the search and the best so far (the paper does not optimise its lantern).",
+            ),
+            figure(
+                "layouts",
+                "design/layouts.png",
+                "The paper's lantern beside the best design: where the cores sit and how large they are.",
+            ),
+        ]
+        .concat(),
     );
     Ok(Section {
         title: "Lantern design".into(),

@@ -5,7 +5,7 @@ use lantern_model::zernike::noll_name;
 use lantern_model::{C64, Injection};
 use serde_json::json;
 
-use super::{Context, Section};
+use super::{Context, Section, figure};
 use crate::cli_error::CliError;
 use crate::commands::model::{build_ideal, flat_jacobian_singular_values, save_with_card};
 use crate::plot::{Image, LineAxes, Series, bar_plot, image_grid, image_plot, line_plot};
@@ -104,6 +104,33 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         mode_rows += &format!("| {noll} | {} | {norm:.4e} |\n", noll_name(noll));
     }
     let condition = s[0] / s[s.len() - 1];
+    let figures = [
+        figure(
+            "flat PSF",
+            "psf_flat.png",
+            "The unaberrated PSF at the lantern's entrance, the focal plane the paper computes with hcipy's Fraunhofer propagator.",
+        ),
+        figure(
+            "port intensities",
+            "ports_flat.png",
+            &format!(
+                "The ports' intensities for a flat wavefront; they add up to the flat throughput {throughput:.3} (the paper gives no port-level figure)."
+            ),
+        ),
+        figure(
+            "port modes",
+            "lantern_basis.png",
+            "The entrance field that couples into each port: the lantern's basis, an orthonormal mixture of the entrance's LP modes.",
+        ),
+        figure(
+            "Jacobian singular values",
+            "jacobian_singular_values.png",
+            &format!(
+                "Singular values of the ports' Jacobian at flat: all {m} modes are sensed, condition number {condition:.2}."
+            ),
+        ),
+    ]
+    .concat();
     let markdown = format!(
         "{}.\n\n\
          | quantity | value |\n|---|---|\n\
@@ -112,9 +139,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
          | flat throughput (sum of port intensities) | {throughput:.4} |\n| brightest / faintest port | {:.4} / {:.4} |\n\
          | Jacobian singular values (per rad) | {:.3e} .. {:.3e} |\n| Jacobian condition number | {condition:.2} |\n\n\
          {mode_rows}\n\
-         ![flat PSF](psf_flat.png)\n\n![port intensities](ports_flat.png)\n\n![port modes](lantern_basis.png)\n\n\
-         ![Jacobian singular values](jacobian_singular_values.png)\n\n\
-         Model file: `lantern_model.npz` (design.md's format) with its card `lantern_model.json`.\n",
+         {figures}Model file: `lantern_model.npz` (design.md's format) with its card `lantern_model.json`.\n",
         built.card.describe(),
         nolls[0],
         nolls[nolls.len() - 1],

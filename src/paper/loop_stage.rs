@@ -7,7 +7,7 @@ use lantern_loop::Scenario;
 use lantern_model::model_file::load_model;
 use serde_json::json;
 
-use super::{Context, Section};
+use super::{Context, Section, figure};
 use crate::cli_error::CliError;
 use crate::commands::closed_loop::{CONFIGURATIONS, study, write_study};
 
@@ -65,6 +65,42 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     if !guards.is_empty() {
         table += &format!("\nGuards that acted:\n{}", guards.concat());
     }
+    // The paper: every multi-WFS configuration above the pyramid alone up to moderate D/r0, below it
+    // at the highest.
+    let cells: Vec<(f64, f64)> = scenario
+        .turbulence
+        .d_over_r0
+        .iter()
+        .flat_map(|&d| {
+            configs
+                .iter()
+                .filter(|c| *c != "single")
+                .filter_map(move |c| Some((study_result.eventual(c, d)?, study_result.eventual("single", d)?)))
+        })
+        .collect();
+    let held = cells
+        .iter()
+        .filter(|(multi, single)| multi >= &(single - 0.005))
+        .count();
+    let figures = [
+        figure(
+            "Strehl against time",
+            "loop/strehl_vs_time.png",
+            &format!(
+                "Strehl against time for each configuration, the same turbulence in each, the lantern's loop closing at frame {}, as the paper's Strehl-over-time figure.",
+                scenario.control.lantern_start_frame
+            ),
+        ),
+        figure(
+            "Eventual Strehl",
+            "loop/eventual_strehl.png",
+            &format!(
+                "Eventual Strehl against D/r0. The paper finds every multi-WFS configuration above the pyramid alone up to moderate D/r0 and below it at the highest; here {held} of {} multi-WFS runs end at or above the pyramid alone (within 0.005).",
+                cells.len()
+            ),
+        ),
+    ]
+    .concat();
     let ms = result.stage_ms();
     summary.insert("ms_per_frame".into(), json!(ms.total()));
     let markdown = format!(
@@ -72,7 +108,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
          that only the lantern sees; gain {gain}, leak {leak}, f_cutoff {cutoff} Hz; D/r0 given at {r0_nm:.0} nm (the \
          paper's code: 500 nm); the lantern's reconstructors read {ports}. Eventual Strehl at the lantern's \
          entrance (mean of the last 400 frames, or the last 40 % of shorter runs):\n\n{table}\n\
-         ![Strehl against time](loop/strehl_vs_time.png)\n\n![Eventual Strehl](loop/eventual_strehl.png)\n\n\
+         {figures}\
          Per frame (all runs, in parallel on every core): {:.2} ms, of which pyramid {:.2}, DM {:.2}, \
          reconstruction {:.2}, turbulence {:.2}, lantern {:.2}, Strehl {:.2}; the pyramid's interaction matrix \
          ({} modes, {} signals) took {:.1} s. Files: `loop/strehl.csv`, `loop/matrix.csv` (each configuration against the pyramid alone), `loop/summary.json`.\n",

@@ -1,5 +1,6 @@
 //! `lantern paper --out DIR`: the paper reproduced end to end on its defaults. Each stage writes
-//! its files into DIR and returns a report section; the report and a JSON summary close the run.
+//! its files into DIR and returns a report section; the report (`report.md`, and `report.html` with
+//! its figures embedded) and a JSON summary close the run.
 
 mod bpm_stage;
 mod characterization_stage;
@@ -7,6 +8,7 @@ mod design_stage;
 mod lantern_stage;
 mod loop_stage;
 mod reconstruction_stage;
+mod report_html;
 mod run_record;
 
 use std::path::PathBuf;
@@ -50,6 +52,12 @@ impl Context {
     pub fn file(&self, name: &str) -> PathBuf {
         self.out.join(name)
     }
+}
+
+/// A figure of the report with its caption: one sentence of what it shows and how it compares
+/// with the paper.
+pub fn figure(alt: &str, path: &str, caption: &str) -> String {
+    format!("![{alt}]({path})\n\n*{caption}*\n\n")
 }
 
 /// A stage's contribution to the report.
@@ -100,7 +108,8 @@ pub fn run(ctx: Context) -> Result<(), CliError> {
         summary.insert(s.title.clone(), s.summary.clone());
     }
     let report_path = ctx.file("report.md");
-    std::fs::write(&report_path, report).map_err(|e| CliError::io(&report_path, e))?;
+    std::fs::write(&report_path, &report).map_err(|e| CliError::io(&report_path, e))?;
+    report_html::write(&ctx.out, &report, &ctx.file("report.html"))?;
     let summary_path = ctx.file("summary.json");
     let text = serde_json::to_string_pretty(&serde_json::Value::Object(summary)).expect("the summary serialises");
     std::fs::write(&summary_path, text).map_err(|e| CliError::io(&summary_path, e))?;

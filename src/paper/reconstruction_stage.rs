@@ -7,7 +7,7 @@ use lantern_model::gradient_retrieval::GradientSettings;
 use lantern_model::model_file::load_model;
 use serde_json::json;
 
-use super::{Context, Section};
+use super::{Context, Section, figure};
 use crate::cli_error::CliError;
 use crate::commands::analyze::{LinearityArgs, MethodArgs, Methods, linearity, mixed_study, mode_names, plot_mixed};
 use crate::commands::nn::{TrainArgs, train};
@@ -52,7 +52,14 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             trained.history.len()
         );
         summary.insert(format!("{label}/nn_test_rms_rad"), json!(trained.test_rms_rad));
-        figures += &format!("![{label} network training](nn_{label}.loss.png)\n\n");
+        figures += &figure(
+            &format!("{label} network training"),
+            &format!("nn_{label}.loss.png"),
+            &format!(
+                "The {label} lantern's network: training and test loss over its epochs; its test RMSE is {:.3e} rad, the paper's 9.19e-2 rad.",
+                trained.test_rms_rad
+            ),
+        );
         let methods = Methods {
             starts: GradientSettings::default().extra_starts,
             seed: ctx.seed,
@@ -68,7 +75,19 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             rows += &format!("| {label} | {method} | {rms:.3e} |\n");
             summary.insert(format!("{label}/{method}"), json!(rms));
         }
-        figures += &format!("![{label} lantern]({png})\n\n");
+        let (best, best_rms) = study
+            .overall
+            .iter()
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map_or(("none", f64::NAN), |(m, r)| (m.as_str(), *r));
+        // The paper's order: the linearity curves, then the error on mixed modes.
+        let mixed_figure = figure(
+            &format!("{label} lantern"),
+            png,
+            &format!(
+                "Residual RMS against the RMS of random 9-mode mixtures on the {label} lantern, as the paper's reconstruction-error figure, where the network does best of its three; here the best is {best} ({best_rms:.3e} rad overall)."
+            ),
+        );
         let sweep = LinearityArgs {
             model: ctx.file(file),
             out: ctx.file(&format!("linearity_{label}")),
@@ -87,14 +106,33 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             &sweep,
             Some(&trained.network),
         )?;
-        for (method, title) in [
-            ("linear", "linear"),
-            ("nn", "neural network"),
-            ("gs", "Gerchberg-Saxton"),
-            ("gradient", "gradient"),
+        for (method, title, paper) in [
+            (
+                "linear",
+                "linear",
+                "The paper's linear-reconstructor figure shows the same sweep",
+            ),
+            (
+                "nn",
+                "neural network",
+                "The paper finds the network's cross-talk notably lower than the linear reconstructor's",
+            ),
+            (
+                "gs",
+                "Gerchberg-Saxton",
+                "The paper finds little cross-talk and wide ranges, less linear at higher spatial order",
+            ),
+            ("gradient", "gradient", "The paper has no gradient reconstructor"),
         ] {
-            figures += &format!("![{label} linearity, {title}](linearity_{label}/linearity_{method}.png)\n\n");
+            figures += &figure(
+                &format!("{label} linearity, {title}"),
+                &format!("linearity_{label}/linearity_{method}.png"),
+                &format!(
+                    "Each mode injected alone from -1 to 1 rad on the {label} lantern and recovered by the {title} reconstructor (bold: the injected mode). {paper}."
+                ),
+            );
         }
+        figures += &mixed_figure;
     }
     let gs = GsArgs::default().settings();
     let markdown = format!(
