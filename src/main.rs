@@ -3,6 +3,7 @@
 
 mod cli_error;
 mod commands;
+mod machine;
 mod model_card;
 mod paper;
 mod plot;
@@ -199,7 +200,12 @@ fn main() -> ExitCode {
     // characterization run sequentially too (on 2 cores the pyramid calibration took as long);
     // the pseudo-inverse's large product names its parallelism.
     faer::set_global_parallelism(faer::Par::Seq);
-    match run(Cli::parse()) {
+    let cli = Cli::parse();
+    if let Err(e) = lantern_model::simd::SimdLevel::requested() {
+        eprintln!("error: {e}");
+        return ExitCode::FAILURE;
+    }
+    match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e}");

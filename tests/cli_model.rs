@@ -524,3 +524,57 @@ fn a_closed_stdout_ends_the_command_without_a_panic() {
     // Ended by SIGPIPE, as a Unix filter is.
     assert_eq!(out.status.signal(), Some(13), "{:?} {err}", out.status);
 }
+
+/// `LANTERN_SIMD` narrows the kernels' instruction set (an AVX-512 machine then runs the path of
+/// an AVX2-only one): every level gives the same intensities to rounding, and a value it does
+/// not know is refused in one line.
+#[test]
+fn every_simd_level_gives_the_same_intensities() {
+    let dir = scratch("simd");
+    let model = build_model(&dir, 40);
+    let coefficients = dir.join("c.npy");
+    let c: Vec<f64> = (0..5 * 9).map(|k| 0.4 * ((k as f64) * 0.77).sin()).collect();
+    write_f64(&coefficients, &[5, 9], &c);
+    let eval = |level: Option<&str>| {
+        let out_path = dir.join(format!("y-{}.npy", level.unwrap_or("auto")));
+        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_lantern"));
+        command.args([
+            "model",
+            "eval",
+            "--model",
+            model.to_str().unwrap(),
+            "--coefficients",
+            coefficients.to_str().unwrap(),
+            "--out",
+            out_path.to_str().unwrap(),
+        ]);
+        if let Some(level) = level {
+            command.env("LANTERN_SIMD", level);
+        }
+        let out = command.output().unwrap();
+        (out.clone(), out.status.success().then(|| read_f64(&out_path).1))
+    };
+    let (_, reference) = eval(None);
+    let reference = reference.expect("the default level runs");
+    for level in ["avx512", "avx2", "baseline"] {
+        let (out, y) = eval(Some(level));
+        let y = y.unwrap_or_else(|| panic!("{level}: {}", String::from_utf8_lossy(&out.stderr)));
+        let worst = y
+            .iter()
+            .zip(&reference)
+            .map(|(a, b)| (a - b).abs() / b.abs().max(1e-3))
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-10, "{level}: relative difference {worst:e}");
+        // The level is honoured: without fused multiply-adds the rounding differs.
+        if level == "baseline" && lantern_model::simd::SimdLevel::detected() > lantern_model::simd::SimdLevel::Baseline
+        {
+            assert!(
+                y != reference,
+                "LANTERN_SIMD=baseline ran the same kernels as the default"
+            );
+        }
+    }
+    let (out, _) = eval(Some("avx1024"));
+    assert_refused(&out, &["LANTERN_SIMD", "avx1024", "avx2"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

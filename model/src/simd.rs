@@ -2,7 +2,9 @@
 //!
 //! A kernel is written once, as plain Rust over [`Lane`]s and scalars, generic over whether fused
 //! multiply-add is available; [`multiversion!`] compiles it for AVX-512, for AVX2 + FMA and for
-//! the baseline, and calls the best one the processor has.
+//! the baseline, and calls the widest one the processor has ([`simd_level`]), or a narrower one
+//! where the environment variable `LANTERN_SIMD` (`avx2` or `baseline`) asks: an AVX-512 machine
+//! then times the path of an AVX2-only one.
 
 // Lane loops index several arrays in step: the form the vectoriser reads best.
 #![allow(clippy::needless_range_loop)]
@@ -83,6 +85,72 @@ pub fn prefetch<T>(slice: &[T], index: usize) {
     }
 }
 
+/// The instruction sets a kernel is compiled for, narrowest first.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+pub enum SimdLevel {
+    /// The target's baseline (SSE2 on x86_64), no fused multiply-add.
+    Baseline,
+    /// AVX2 and FMA.
+    Avx2,
+    /// AVX-512 (F and VL), AVX2 and FMA.
+    Avx512,
+}
+
+impl SimdLevel {
+    /// The name `LANTERN_SIMD` takes and reports print.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Baseline => "baseline",
+            Self::Avx2 => "avx2",
+            Self::Avx512 => "avx512",
+        }
+    }
+
+    /// The widest level this processor runs.
+    pub fn detected() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f")
+                && std::arch::is_x86_feature_detected!("avx512vl")
+                && std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Self::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+                return Self::Avx2;
+            }
+        }
+        Self::Baseline
+    }
+
+    /// The level `LANTERN_SIMD` asks for (unset: none), or an error naming the values it takes.
+    pub fn requested() -> Result<Option<Self>, String> {
+        match std::env::var("LANTERN_SIMD") {
+            Err(std::env::VarError::NotPresent) => Ok(None),
+            Ok(v) if v == "avx512" => Ok(Some(Self::Avx512)),
+            Ok(v) if v == "avx2" => Ok(Some(Self::Avx2)),
+            Ok(v) if v == "baseline" => Ok(Some(Self::Baseline)),
+            Ok(v) => Err(format!("LANTERN_SIMD = `{v}`: expected avx512, avx2 or baseline")),
+            Err(_) => Err("LANTERN_SIMD is not valid Unicode: expected avx512, avx2 or baseline".into()),
+        }
+    }
+}
+
+/// The level the kernels run at: the processor's widest, narrowed to `LANTERN_SIMD` where it is
+/// set (never widened beyond what the processor runs; an invalid value is ignored here, and
+/// refused by the command line program before any kernel runs). Read once.
+pub fn simd_level() -> SimdLevel {
+    static LEVEL: std::sync::OnceLock<SimdLevel> = std::sync::OnceLock::new();
+    *LEVEL.get_or_init(|| {
+        let cpu = SimdLevel::detected();
+        match SimdLevel::requested() {
+            Ok(Some(asked)) => asked.min(cpu),
+            _ => cpu,
+        }
+    })
+}
+
 /// `a * b + c`, fused where the kernel is compiled with FMA (never a slow software fma).
 #[inline(always)]
 pub fn madd<const FMA: bool>(a: f64, b: f64, c: f64) -> f64 {
@@ -100,13 +168,13 @@ macro_rules! multiversion {
                 unsafe fn avx512($($arg: $ty),*) { $kernel::<true>($($arg),*) }
                 #[target_feature(enable = "avx2,fma")]
                 unsafe fn avx2($($arg: $ty),*) { $kernel::<true>($($arg),*) }
-                if std::arch::is_x86_feature_detected!("avx512f") {
-                    // SAFETY: the processor supports AVX-512F, checked just above.
-                    return unsafe { avx512($($arg),*) };
-                }
-                if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-                    // SAFETY: the processor supports AVX2 and FMA, checked just above.
-                    return unsafe { avx2($($arg),*) };
+                match $crate::simd::simd_level() {
+                    // SAFETY: `simd_level` never exceeds what the processor supports
+                    // (`SimdLevel::detected`).
+                    $crate::simd::SimdLevel::Avx512 => return unsafe { avx512($($arg),*) },
+                    // SAFETY: as above.
+                    $crate::simd::SimdLevel::Avx2 => return unsafe { avx2($($arg),*) },
+                    $crate::simd::SimdLevel::Baseline => {}
                 }
             }
             $kernel::<false>($($arg),*)

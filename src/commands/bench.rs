@@ -61,6 +61,35 @@ fn median_us(samples: usize, mut f: impl FnMut()) -> f64 {
     times[times.len() / 2]
 }
 
+/// Per-frame latency of a reconstructor, as the loop's real-time path sees it.
+struct Latency {
+    name: &'static str,
+    median_us: f64,
+    p95_us: f64,
+    max_us: f64,
+}
+
+/// Each of the frames (`n` ports each) reconstructed alone by `f`, `rounds` times over, each
+/// call timed on its own.
+fn frame_latency(name: &'static str, frames: &[f64], n: usize, rounds: usize, f: impl Fn(&[f64])) -> Latency {
+    let mut times: Vec<f64> = (0..rounds.max(1))
+        .flat_map(|_| frames.chunks_exact(n))
+        .map(|frame| {
+            let t = Instant::now();
+            f(black_box(frame));
+            t.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
+    Latency {
+        name,
+        median_us: at(0.5),
+        p95_us: at(0.95),
+        max_us: times[times.len() - 1],
+    }
+}
+
 /// Median microseconds of one beam-propagation step through the middle of the paper's taper on
 /// the paper's grid, and of copying the field's two planes (the memory traffic of one pass).
 fn bpm_step_us(samples: usize) -> Result<(f64, f64), CliError> {
@@ -146,6 +175,7 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     // Frames of the paper's test distribution.
     let frames = model.intensities_batch(&lantern_calib::paper_draw(64, args.modes, 1.0, 7)?);
     let (n, m) = (model.n_ports(), model.n_modes());
+    let frames_count = frames.len() / n;
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
@@ -244,9 +274,20 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                 / n_frames as f64
         };
         let (gs_iterations, gs_plain_iterations) = (mean_iterations(&gs), mean_iterations(&gs_plain));
+        let latency = |name, solver: &dyn Reconstructor| {
+            frame_latency(name, &frames, n, args.samples, |frame| {
+                black_box(solver.reconstruct_checked(frame));
+            })
+        };
+        let latencies = vec![
+            latency("linear", &linear),
+            latency("neural network", &network),
+            latency("Gerchberg-Saxton", &gs),
+            latency("gradient", &phase_retrieval),
+        ];
         let (bpm_step, bpm_copy) = bpm_step_us(args.samples)?;
         let (transpose, plane_copy) = transpose_us(args.samples);
-        Ok::<_, CliError>(vec![
+        let rows = vec![
             Row {
                 path: "characterization solve, N = 19, Q = N^2 (lifted + refinement)".into(),
                 ours: characterization,
@@ -315,8 +356,15 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
                 baseline_name: "a copy of the field's two planes",
                 baseline: bpm_copy,
             },
-        ])
+        ];
+        Ok::<_, CliError>((rows, latencies))
     })?;
+    let (rows, latencies) = rows;
+    println!(
+        "{}; kernels at {} (LANTERN_SIMD narrows them; faer's products choose their own)",
+        crate::machine::cpu_description(),
+        lantern_model::simd::simd_level().name()
+    );
     println!(
         "N = {n}, M = {m}, P = {} ({} active pixels), one thread, median of {} samples",
         model.pupil_pixels(),
@@ -335,6 +383,26 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
         println!(
             "| {} | {:.2} | {} | {:.2} | {ratio} |",
             r.path, r.ours, r.baseline_name, r.baseline
+        );
+    }
+    println!();
+    println!(
+        "Per-frame latency: each of the {} test frames reconstructed alone, {} times over, one thread; the 800 Hz frame is 1250 us",
+        frames_count,
+        args.samples.max(1)
+    );
+    println!("| reconstructor | median (us) | 95th percentile (us) | max (us) | median / 95th within the frame |");
+    println!("|---|---|---|---|---|");
+    let fits = |us: f64| if us <= 1250.0 { "yes" } else { "no" };
+    for l in latencies {
+        println!(
+            "| {} | {:.1} | {:.1} | {:.1} | {} / {} |",
+            l.name,
+            l.median_us,
+            l.p95_us,
+            l.max_us,
+            fits(l.median_us),
+            fits(l.p95_us)
         );
     }
     Ok(())

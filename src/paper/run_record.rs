@@ -20,7 +20,7 @@ impl RunRecord {
             stages,
             total_wall_s,
             commit: env!("LANTERN_COMMIT"),
-            cpu: cpu_description(),
+            cpu: crate::machine::cpu_description(),
             threads: rayon::current_num_threads(),
             configuration: json!({
                 "seed": ctx.seed,
@@ -68,31 +68,4 @@ impl RunRecord {
         );
         text
     }
-}
-
-/// The processor's model name and the widest vector extension the kernels use on it.
-pub fn cpu_description() -> String {
-    let model = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|text| {
-            text.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split_once(':'))
-                .map(|(_, v)| v.trim().to_string())
-        })
-        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
-    format!("{model} ({})", vector_extension())
-}
-
-fn vector_extension() -> &'static str {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            return "AVX-512";
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-            return "AVX2 + FMA";
-        }
-    }
-    "no AVX2"
 }
