@@ -370,20 +370,14 @@ impl AoSystem {
                     let lantern_sensed: Vec<f64> = sensed.iter().map(|&j| lantern_dm[j]).collect();
                     let disagreement = rms_difference(&pyramid_sensed, &lantern_sensed);
                     let in_range = disagreement <= control.lantern_range_rad;
-                    // The lantern's reading stands when the model at it explains the ports; or,
-                    // for a reconstructor beyond its linear range (a large NCPA, which the
-                    // pyramid cannot see), when the model explains them at a fit started from
-                    // the reading, the reading is within the lantern's range of that fit, and
-                    // nearer it than the pyramid's reading is.
-                    let fits = misfit <= control.lantern_misfit_max || {
-                        let fit = self.lantern.fit_from(&estimate, &intensities);
-                        let fit_dm = self.lantern.to_dm(&fit);
-                        let fit_sensed: Vec<f64> = sensed.iter().map(|&j| fit_dm[j]).collect();
-                        let lantern_distance = rms_difference(&fit_sensed, &lantern_sensed);
-                        self.lantern.misfit(&fit, &intensities) <= control.lantern_misfit_max
-                            && lantern_distance <= control.lantern_range_rad
-                            && lantern_distance < rms_difference(&fit_sensed, &pyramid_sensed)
-                    };
+                    let fits = self.lantern.reading_stands(
+                        &estimate,
+                        misfit,
+                        &intensities,
+                        &pyramid_sensed,
+                        control.lantern_misfit_max,
+                        control.lantern_range_rad,
+                    );
                     let guards = &mut run.guard_frames;
                     guards.flux += usize::from(!flux_holds);
                     guards.range += usize::from(!in_range);
@@ -415,7 +409,7 @@ impl AoSystem {
 
 /// RMS of `a - b` over their elements (0 for none): how far two readings of the sensed modes
 /// are apart.
-fn rms_difference(a: &[f64], b: &[f64]) -> f64 {
+pub(crate) fn rms_difference(a: &[f64], b: &[f64]) -> f64 {
     let squared: f64 = a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum();
     (squared / a.len().max(1) as f64).sqrt()
 }

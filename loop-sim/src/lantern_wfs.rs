@@ -28,6 +28,7 @@ use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand_distr::{Distribution, Poisson};
 
+use crate::closed_loop::rms_difference;
 use crate::error::{LoopError, Result};
 use crate::modal_dm::{FIRST_NOLL, ModalDm};
 use crate::pupil::Pupil;
@@ -213,6 +214,38 @@ impl LanternWfs {
         GradientRetrieval::new(&self.model, settings, None)
             .solve_from(start, measured, &vec![1.0; measured.len()])
             .0
+    }
+
+    /// The misfit guard's verdict on the lantern's reading `estimate` of the `measured` ports
+    /// (whose [`Self::misfit`] is `misfit`), against the pyramid's reading `pyramid_sensed` of the
+    /// sensed DM modes ([`Self::sensed_dm_modes`]). The reading stands when the model at it
+    /// explains the ports (`misfit <= misfit_max`); or, for a reconstructor beyond its linear
+    /// range (a large NCPA, which the pyramid cannot see), when the model explains them at a fit
+    /// started from the reading ([`Self::fit_from`]), the reading is within `range_rad` of that
+    /// fit (RMS over the sensed modes), and nearer it than the pyramid's reading is.
+    pub fn reading_stands(
+        &self,
+        estimate: &[f64],
+        misfit: f64,
+        measured: &[f64],
+        pyramid_sensed: &[f64],
+        misfit_max: f64,
+        range_rad: f64,
+    ) -> bool {
+        if misfit <= misfit_max {
+            return true;
+        }
+        let sensed = self.sensed_dm_modes();
+        let on_sensed = |coefficients: &[f64]| -> Vec<f64> {
+            let dm = self.to_dm(coefficients);
+            sensed.iter().map(|&j| dm[j]).collect()
+        };
+        let fit = self.fit_from(estimate, measured);
+        let (fit_sensed, lantern_sensed) = (on_sensed(&fit), on_sensed(estimate));
+        let lantern_distance = rms_difference(&fit_sensed, &lantern_sensed);
+        self.misfit(&fit, measured) <= misfit_max
+            && lantern_distance <= range_rad
+            && lantern_distance < rms_difference(&fit_sensed, pyramid_sensed)
     }
 
     /// The expected energy `E |r|^2` of the residual that a least-squares fit of the model's

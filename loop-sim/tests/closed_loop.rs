@@ -383,12 +383,12 @@ fn the_flux_guard_stops_a_lantern_that_lowers_its_coupled_flux() {
     );
 }
 
-/// Photon noise on the ports: the residual a flux-matched least-squares fit of the sensed modes
-/// leaves has the energy the misfit guard expects of it ([`LanternWfs::noise_residual`]), the mean
-/// over 400 noisy frames within three standard errors; subtracting all of the noise, as if nothing
-/// were fitted, expects twice as much. A frame without light has an infinite misfit.
-#[test]
-fn the_misfit_guard_expects_the_noise_a_fit_leaves() {
+/// Photon noise on the ports: the residual a least-squares fit of the sensed modes leaves
+/// (flux-matched when `normalised`, as the loop fits normalised ports) has the energy the misfit
+/// guard expects of it ([`LanternWfs::noise_residual`]), the mean over 400 noisy frames within
+/// three standard errors; subtracting all of the noise, as if nothing were fitted, expects about
+/// twice as much. A frame without light has an infinite misfit.
+fn misfit_guard_expects_the_noise_a_fit_leaves(normalised: bool) {
     use lantern_model::port_flux::match_jacobian_to_flux;
     use rand::SeedableRng;
     use rand_distr::{Distribution, Poisson, StandardNormal};
@@ -396,6 +396,7 @@ fn the_misfit_guard_expects_the_noise_a_fit_leaves() {
     let photons = 1e4;
     let wfs = LanternWfs::new(ideal_lantern(PUPIL / 2), &pupil, &dm)
         .unwrap()
+        .with_flux_normalisation(normalised)
         .with_photon_noise(photons, 3)
         .unwrap();
     let model = wfs.model().clone();
@@ -417,7 +418,9 @@ fn the_misfit_guard_expects_the_noise_a_fit_leaves() {
             .collect();
         let fit = wfs.fit_from(&c, &y);
         let (mut modelled, mut j) = model.jacobian(&fit);
-        match_jacobian_to_flux(&mut modelled, &mut j, m, y.iter().sum());
+        if normalised {
+            match_jacobian_to_flux(&mut modelled, &mut j, m, y.iter().sum());
+        }
         let gap = modelled.iter().zip(&y).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
         let noise = wfs.noise_residual(&modelled, &j, photons);
         // The guard's misfit is this gap beyond this noise, relative to the ports.
@@ -441,6 +444,69 @@ fn the_misfit_guard_expects_the_noise_a_fit_leaves() {
     );
     assert!(all_noise - mean > 10.0 * standard_error, "{all_noise:e} vs {mean:e}");
     assert_eq!(wfs.misfit(&vec![0.0; m], &vec![0.0; model.n_ports()]), f64::INFINITY);
+}
+
+#[test]
+fn the_misfit_guard_expects_the_noise_a_flux_matched_fit_leaves() {
+    misfit_guard_expects_the_noise_a_fit_leaves(true);
+}
+
+#[test]
+fn the_misfit_guard_expects_the_noise_an_absolute_fit_leaves() {
+    misfit_guard_expects_the_noise_a_fit_leaves(false);
+}
+
+/// The misfit guard's exception, branch by branch ([`LanternWfs::reading_stands`]), on the
+/// noise-free test lantern at 0.3 rad of mixed modes `c`: a reading at `c` stands; a reading
+/// 0.4 rad away, which the model at it misses, stands when the fit started from it (back at `c`)
+/// is within range of it and the pyramid reads farther from that fit, and is set aside when the
+/// range is shorter than that distance or the pyramid reads nearer the fit; ports of another
+/// lantern, which only a fit far beyond the range explains, are set aside.
+#[test]
+fn the_misfit_guard_sets_aside_a_reading_that_no_nearby_fit_explains() {
+    let (pupil, dm) = pupil_and_dm();
+    let model = ideal_lantern(PUPIL / 2);
+    let wfs = LanternWfs::new(model.clone(), &pupil, &dm).unwrap();
+    let m = model.n_modes();
+    let unit = |phase: f64| -> Vec<f64> {
+        let v: Vec<f64> = (0..m).map(|k| ((k as f64 + 1.0) * phase).sin()).collect();
+        let norm = (v.iter().map(|x| x * x).sum::<f64>() / m as f64).sqrt();
+        v.iter().map(|x| x / norm).collect()
+    };
+    let c: Vec<f64> = unit(1.3).iter().map(|v| 0.3 * v).collect();
+    let offset: Vec<f64> = unit(2.9).iter().map(|v| 0.4 * v).collect();
+    let estimate: Vec<f64> = c.iter().zip(&offset).map(|(a, b)| a + b).collect();
+    let beyond: Vec<f64> = c.iter().zip(&offset).map(|(a, b)| a - 2.0 * b).collect();
+    let sensed = wfs.sensed_dm_modes();
+    let on_sensed = |coefficients: &[f64]| -> Vec<f64> {
+        let dm = wfs.to_dm(coefficients);
+        sensed.iter().map(|&j| dm[j]).collect()
+    };
+    let rms =
+        |a: &[f64], b: &[f64]| (a.iter().zip(b).map(|(x, y)| (x - y).powi(2)).sum::<f64>() / a.len() as f64).sqrt();
+    let distance = rms(&on_sensed(&estimate), &on_sensed(&c));
+    let y = model.intensities(&c);
+    let (max, range) = (0.25, 0.6);
+    let stands = |estimate: &[f64], pyramid: &[f64], range: f64, y: &[f64]| {
+        wfs.reading_stands(estimate, wfs.misfit(estimate, y), y, pyramid, max, range)
+    };
+    assert!(wfs.misfit(&c, &y) < 1e-9);
+    assert!(stands(&c, &on_sensed(&vec![0.0; m]), range, &y));
+    // The reading 0.4 rad off: the model at it misses the ports, a fit from it finds `c`.
+    assert!(wfs.misfit(&estimate, &y) > max, "misfit {}", wfs.misfit(&estimate, &y));
+    let fit = wfs.fit_from(&estimate, &y);
+    assert!(rms(&on_sensed(&fit), &on_sensed(&c)) < 1e-6, "{fit:?} vs {c:?}");
+    assert!(distance > 0.3 && distance < range, "{distance}");
+    assert!(stands(&estimate, &on_sensed(&beyond), range, &y));
+    assert!(!stands(&estimate, &on_sensed(&beyond), 0.9 * distance, &y));
+    assert!(!stands(&estimate, &on_sensed(&c), range, &y));
+    // Another lantern's ports: the model misses them at the reading, and the fit that explains
+    // them lies far beyond the lantern's range of it.
+    let other = ideal_lantern_of_seed(PUPIL / 2, 2).intensities(&c);
+    assert!(wfs.misfit(&c, &other) > max, "misfit {}", wfs.misfit(&c, &other));
+    let refit = wfs.fit_from(&c, &other);
+    assert!(rms(&on_sensed(&refit), &on_sensed(&c)) > range, "{refit:?}");
+    assert!(!stands(&c, &on_sensed(&vec![0.0; m]), range, &other));
 }
 
 /// No guard caps the NCPA the lantern can correct: with 0.8 rad of focus NCPA (beyond the linear
