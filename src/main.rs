@@ -73,13 +73,13 @@ enum Command {
         /// D/r0 values of the closed loop, at 500 nm (the reference of the paper's code; the scenario's `r0_wavelength_m`).
         #[arg(long, value_delimiter = ',', default_value = "8,16,32,64")]
         loop_dr0: Vec<f64>,
-        /// Iterations of the design search (default: the shipped study's).
+        /// Iterations of the design stage's short search (default: 6).
         #[arg(long)]
         design_iterations: Option<u64>,
         /// The design search's fast model: `coarse` (BPM at 2 um, the study's default) or `ideal`.
         #[arg(long, value_parser = commands::design::parse_fast_fidelity)]
         design_fast: Option<lantern_design::Fidelity>,
-        /// Iterations of the design refinement on the fine grid (default: the shipped study's; 0: none).
+        /// Iterations of the short search's refinement on the study's refinement level (default: 0, none).
         #[arg(long)]
         design_refine_iterations: Option<u64>,
     },

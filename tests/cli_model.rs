@@ -392,14 +392,20 @@ fn paper_job_writes_its_report_and_figures() {
         "loop/summary.json",
         "loop/strehl_vs_time.png",
         "loop/eventual_strehl.png",
-        "design/best.toml",
-        "design/report.json",
-        "design/convergence.png",
-        "design/layouts.png",
+        "design/search/best.toml",
+        "design/search/report.json",
+        "design/search/convergence.png",
+        "design/search/layouts.png",
+        "design/paper_full_model.npz",
+        "design/best_full_model.npz",
     ] {
         assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 100, "{f}");
     }
-    assert!(report.contains("## Lantern design") && report.contains("![convergence](design/convergence.png)"));
+    assert!(report.contains("## Lantern design") && report.contains("![convergence](design/search/convergence.png)"));
+    // No table cell of the report is a number that failed.
+    for line in report.lines().filter(|l| l.starts_with('|')) {
+        assert!(!line.contains("NaN") && !line.contains("inf |"), "{line}");
+    }
     // report.html: the same report on one page, every figure embedded, nothing linked.
     let page = std::fs::read_to_string(dir.join("report.html")).unwrap();
     let figures = report.matches("![").count();

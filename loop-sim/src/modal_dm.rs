@@ -251,8 +251,11 @@ mod tests {
 
     #[test]
     fn phase_is_the_weighted_sum_of_zernikes() {
+        // A hard-edged aperture: the reference below is zero outside the disk, where a
+        // supersampled edge pixel's centre can lie.
         let pupil = Pupil::new(TelescopeSpec {
             pupil_pixels: 32,
+            aperture_supersampling: 1,
             ..TelescopeSpec::default()
         })
         .unwrap();

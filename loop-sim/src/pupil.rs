@@ -3,7 +3,7 @@
 //! that every sensor and the science camera receive.
 
 use lantern_model::Grid;
-use lantern_model::aperture::circular_aperture;
+use lantern_model::aperture::{circular_aperture, supersampled_circular_aperture};
 use lantern_model::sincos::sin_cos_slice;
 use num_complex::Complex64 as C64;
 use serde::{Deserialize, Serialize};
@@ -17,15 +17,20 @@ pub struct TelescopeSpec {
     pub diameter_m: f64,
     pub pupil_pixels: usize,
     pub wavelength_m: f64,
+    /// Sub-pixels per pixel along each axis over which the aperture's transmission is averaged
+    /// (1: each pixel's centre decides).
+    pub aperture_supersampling: usize,
 }
 
 impl Default for TelescopeSpec {
-    /// The paper's: D = 10 m on 120 pixels, 1.55 um.
+    /// The paper's (its code, aditya-sengupta/photonics `photonics/simulations/optics.py`): D =
+    /// 10 m on 60 pixels, the aperture supersampled 6 times, 1.55 um.
     fn default() -> Self {
         Self {
             diameter_m: 10.0,
-            pupil_pixels: 120,
+            pupil_pixels: 60,
             wavelength_m: 1.55e-6,
+            aperture_supersampling: 6,
         }
     }
 }
@@ -35,9 +40,12 @@ impl Default for TelescopeSpec {
 pub struct Pupil {
     pub spec: TelescopeSpec,
     pub grid: Grid,
-    /// Aperture transmission, 1 inside the disk, row-major `[y][x]`.
+    /// Aperture transmission (1 inside the disk, between 0 and 1 on its supersampled edge),
+    /// row-major `[y][x]`.
     pub amplitude: Vec<f64>,
-    /// Flat indices of the pixels inside the aperture.
+    /// Flat indices of the pixels whose centre lies inside the aperture, where the DM's
+    /// Zernike modes are defined (hcipy's are zero beyond the rim; a supersampled edge pixel
+    /// centred outside transmits some light, unshaped by the DM).
     pub active: Vec<usize>,
 }
 
@@ -50,9 +58,18 @@ impl Pupil {
         if spec.pupil_pixels < 8 {
             return Err(parameter_error(origin, "pupil_pixels", spec.pupil_pixels, "at least 8"));
         }
+        if !(1..=64).contains(&spec.aperture_supersampling) {
+            return Err(parameter_error(
+                origin,
+                "aperture_supersampling",
+                spec.aperture_supersampling,
+                "1 to 64",
+            ));
+        }
         let grid = Grid::cell_centred(spec.pupil_pixels, spec.diameter_m);
-        let amplitude = circular_aperture(&grid, spec.diameter_m);
-        let active = (0..amplitude.len()).filter(|&i| amplitude[i] > 0.0).collect();
+        let amplitude = supersampled_circular_aperture(&grid, spec.diameter_m, spec.aperture_supersampling);
+        let inside = circular_aperture(&grid, spec.diameter_m);
+        let active = (0..inside.len()).filter(|&i| inside[i] > 0.0).collect();
         Ok(Self {
             spec,
             grid,

@@ -34,7 +34,8 @@ pub struct PyramidSpec {
     pub modulation_radius_lambda_over_d: f64,
     /// Modulation positions per cycle (paper: 12).
     pub modulation_steps: usize,
-    /// Focal-plane sampling `q` (pixels per `lambda / D`); the pupil images are `q D / 2` apart.
+    /// Focal-plane sampling `q` (pixels per `lambda / D`); the pupil images are `q D / 2` apart
+    /// (the paper's code: 2, its pyramid's separation D).
     pub focal_sampling: usize,
     /// Pupil pixels per detector pixel along each axis.
     pub detector_binning: usize,
@@ -45,7 +46,7 @@ impl Default for PyramidSpec {
         Self {
             modulation_radius_lambda_over_d: 5.0,
             modulation_steps: 12,
-            focal_sampling: 3,
+            focal_sampling: 2,
             detector_binning: 2,
         }
     }

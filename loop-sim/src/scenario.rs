@@ -79,13 +79,14 @@ impl TurbulenceSpec {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct DmSpec {
-    /// Zernike modes from Noll 2 (20 x 20 actuators: about 300).
+    /// Zernike modes from Noll 2 (the paper's 20 x 20-actuator DM: 400, its code's
+    /// `make_zernike_basis(20**2, D, pupil_grid, starting_mode=2)`).
     pub modes: usize,
 }
 
 impl Default for DmSpec {
     fn default() -> Self {
-        Self { modes: 300 }
+        Self { modes: 400 }
     }
 }
 

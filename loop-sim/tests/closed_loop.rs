@@ -33,10 +33,11 @@ fn ideal_lantern_of_seed(pixels: usize, seed: u64) -> LanternModel {
         .unwrap()
 }
 
-/// The test system's pupil and its 30-mode DM.
+/// The test system's pupil (hard-edged, as the ideal lantern's model pupil) and its 30-mode DM.
 fn pupil_and_dm() -> (Pupil, ModalDm) {
     let telescope = TelescopeSpec {
         pupil_pixels: PUPIL,
+        aperture_supersampling: 1,
         ..TelescopeSpec::default()
     };
     let pupil = Pupil::new(telescope).unwrap();
@@ -507,6 +508,17 @@ fn the_misfit_guard_sets_aside_a_reading_that_no_nearby_fit_explains() {
     let refit = wfs.fit_from(&c, &other);
     assert!(rms(&on_sensed(&refit), &on_sensed(&c)) > range, "{refit:?}");
     assert!(!stands(&c, &on_sensed(&vec![0.0; m]), range, &other));
+    // With no range limit and the pyramid far off, the fit's own misfit decides: set aside under
+    // a bound below it, standing under one just above it.
+    let refit_misfit = wfs.misfit(&refit, &other);
+    let far: Vec<f64> = on_sensed(&refit).iter().map(|v| v + 10.0).collect();
+    let reading_misfit = wfs.misfit(&c, &other);
+    assert!(
+        reading_misfit > 1.01 * refit_misfit,
+        "{reading_misfit} vs {refit_misfit}"
+    );
+    assert!(!wfs.reading_stands(&c, reading_misfit, &other, &far, 0.99 * refit_misfit, f64::INFINITY));
+    assert!(wfs.reading_stands(&c, reading_misfit, &other, &far, 1.01 * refit_misfit, f64::INFINITY));
 }
 
 /// No guard caps the NCPA the lantern can correct: with 0.8 rad of focus NCPA (beyond the linear
@@ -554,4 +566,40 @@ fn the_lantern_corrects_a_large_ncpa_beyond_its_linear_range() {
         );
         assert!(!guards.any(), "{name}: a guard acted: {left:?}");
     }
+}
+
+/// The paper's loop pupil is supersampled, grey at the rim, while a lantern model's pupil is
+/// hard-edged (`lantern model build`): the flat wavefront then reads as a small aberration of the
+/// model, a static bias the lantern loop writes onto the DM. On the paper's 60-pixel pupil and the
+/// ideal lantern: the flux-normalised ports differ from the model's flat ports by 4.9e-3 relative,
+/// and the loop's gradient solver reads 1.6e-3 rad RMS from them (measured; asserted below 1e-2).
+#[test]
+fn the_grey_pupil_rim_biases_the_lantern_by_little() {
+    use lantern_model::PortFlux;
+    use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+    let pupil = Pupil::new(TelescopeSpec::default()).unwrap();
+    assert_eq!((pupil.pixels(), pupil.spec.aperture_supersampling), (60, 6));
+    let dm = ModalDm::new(&pupil, 30).unwrap();
+    let model = ideal_lantern(60);
+    let wfs = LanternWfs::new(model.clone(), &pupil, &dm).unwrap();
+    let mut field = vec![num_complex::Complex64::default(); pupil.amplitude.len()];
+    pupil.field_into(&vec![0.0; pupil.amplitude.len()], &mut field);
+    let signal = wfs.signal(&wfs.intensities(&field));
+    let m = model.n_modes();
+    let flat = model.intensities(&vec![0.0; m]);
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let gap: Vec<f64> = signal.iter().zip(&flat).map(|(a, b)| a - b).collect();
+    let relative = norm(&gap) / norm(&flat);
+    let settings = GradientSettings {
+        flux: PortFlux::Matched,
+        extra_starts: 0,
+        ..GradientSettings::default()
+    };
+    let reading = GradientRetrieval::new(&model, settings, None)
+        .solve_from(&vec![0.0; m], &signal, &vec![1.0; signal.len()])
+        .0;
+    let rms = (reading.iter().map(|c| c * c).sum::<f64>() / m as f64).sqrt();
+    println!("grey rim: ports {relative:.2e} relative, gradient reading {rms:.2e} rad RMS");
+    assert!(relative > 1e-5, "the rim changes the ports: {relative:e}");
+    assert!(relative < 1e-2 && rms < 1e-2, "ports {relative:e}, reading {rms:e} rad");
 }

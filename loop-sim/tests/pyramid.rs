@@ -10,6 +10,8 @@ use num_complex::Complex64 as C64;
 fn pupil(pixels: usize) -> Pupil {
     Pupil::new(TelescopeSpec {
         pupil_pixels: pixels,
+        // hcipy's reference pupil: a hard-edged aperture at the pixel centres.
+        aperture_supersampling: 1,
         ..TelescopeSpec::default()
     })
     .unwrap()

@@ -72,6 +72,31 @@ impl LanternGeometry {
         toml::to_string(self).expect("a geometry serialises")
     }
 
+    /// Whether `other` is the same lantern to within `tolerance`: every index and length equal
+    /// to that relative difference (lengths below 1 um to that absolute one), the same taper
+    /// profile and the same cores in the same order. Two files written by hand and by a design's
+    /// rings differ in their last digits and so in their cache keys, not in their light.
+    pub fn same_lantern(&self, other: &Self, tolerance: f64) -> bool {
+        let close = |a: f64, b: f64| (a - b).abs() <= tolerance * a.abs().max(b.abs()).max(1.0);
+        let scalars = [
+            (self.wavelength_um, other.wavelength_um),
+            (self.jacket_index, other.jacket_index),
+            (self.cladding_index, other.cladding_index),
+            (self.core_index, other.core_index),
+            (self.cladding_radius_um, other.cladding_radius_um),
+            (self.length_um, other.length_um),
+            (self.taper_factor, other.taper_factor),
+        ];
+        self.taper == other.taper
+            && self.cores.len() == other.cores.len()
+            && scalars.iter().all(|&(a, b)| close(a, b))
+            && self
+                .cores
+                .iter()
+                .zip(&other.cores)
+                .all(|(a, b)| close(a.x_um, b.x_um) && close(a.y_um, b.y_um) && close(a.radius_um, b.radius_um))
+    }
+
     /// Checks what would make the lantern unphysical: bad numbers, indices that guide nothing,
     /// a core outside the cladding, overlapping cores.
     pub fn validated(self, origin: &str) -> Result<Self> {
@@ -333,6 +358,27 @@ pub fn square_disk_moments(xa: f64, xb: f64, ya: f64, yb: f64, r: f64) -> [f64; 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The last digits a file's rounding leaves make no other lantern; a core moved by a
+    /// nanometre, a longer taper or another profile do.
+    #[test]
+    fn the_same_lantern_to_rounding_and_no_further() {
+        let paper = LanternGeometry::from_toml(include_str!("../../examples/paper-19port.toml"), "paper").unwrap();
+        let mut rounded = paper.clone();
+        rounded.core_index += 2e-16;
+        rounded.cores[3].y_um *= 1.0 + 1e-13;
+        rounded.cores[0].x_um = -0.0;
+        assert!(paper.same_lantern(&rounded, 1e-9) && rounded != paper);
+        let mut moved = paper.clone();
+        moved.cores[5].x_um += 1e-3;
+        assert!(!paper.same_lantern(&moved, 1e-9));
+        let mut longer = paper.clone();
+        longer.length_um *= 1.0 + 1e-6;
+        assert!(!paper.same_lantern(&longer, 1e-9));
+        let mut fewer = paper.clone();
+        fewer.cores.pop();
+        assert!(!paper.same_lantern(&fewer, 1e-9));
+    }
 
     #[test]
     fn square_disk_overlap_matches_known_areas() {

@@ -4,7 +4,9 @@
 //! multiply-add is available; [`multiversion!`] compiles it for AVX-512, for AVX2 + FMA and for
 //! the baseline, and calls the widest one the processor has ([`simd_level`]), or a narrower one
 //! where the environment variable `LANTERN_SIMD` (`avx2` or `baseline`) asks: an AVX-512 machine
-//! then times the path of an AVX2-only one.
+//! then times the path of an AVX2-only one in this crate's kernels and transposes. The libraries
+//! the project calls (faer's products and solves, rustfft's transforms) choose their own
+//! instruction sets and do not follow it.
 
 // Lane loops index several arrays in step: the form the vectoriser reads best.
 #![allow(clippy::needless_range_loop)]

@@ -45,8 +45,8 @@ pub fn transpose_block<T: Word64>(
     assert!(src.len() >= (rows - 1) * src_stride + cols, "transpose source");
     assert!(dst.len() >= (cols - 1) * dst_stride + rows, "transpose destination");
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: AVX2 is present (checked above) and both blocks lie inside their slices
+    if crate::simd::simd_level() >= crate::simd::SimdLevel::Avx2 {
+        // SAFETY: AVX2 is present (`simd_level` never exceeds the processor's) and both blocks lie inside their slices
         // (asserted above); `T` is eight bytes of plain data (`Word64`).
         unsafe {
             avx2::transpose(

@@ -10,10 +10,10 @@ use lantern_design::{
     DesignConfig, DesignError, DesignStudy, Fidelity, FiguresOfMerit, LanternDesign, Optimisation, SearchSettings,
     Shard, figures_of_merit, latin_hypercube, merge_shards, optimise,
 };
-use lantern_model::Injection;
 use lantern_model::grid::Grid;
 use lantern_model::lantern_geometry::LanternGeometry;
 use lantern_model::model_file::save_model;
+use lantern_model::{Injection, LanternModel};
 use serde_json::json;
 
 use crate::cli_error::CliError;
@@ -217,6 +217,51 @@ fn full_figures(
     Ok(figures_of_merit(&model, &study.merit)?)
 }
 
+/// The paper's lantern (the config's design, or `paper_model` where it is already made on the full
+/// level) and `design` at the full level, their lantern models saved to
+/// `out/paper_full_model.npz` and `out/best_full_model.npz`; with `study` scored against the full
+/// level's own floor, the paper's throughput there.
+fn verified_at_full(
+    study: &DesignStudy,
+    config: &DesignConfig,
+    design: &LanternDesign,
+    paper_model: Option<&LanternModel>,
+    out: &Path,
+    cache: Option<&Path>,
+) -> Result<(FiguresOfMerit, FiguresOfMerit, DesignStudy), CliError> {
+    let full = &config.fidelity.full;
+    let paper_path = out.join("paper_full_model.npz");
+    let paper = match paper_model {
+        Some(model) => {
+            save_model(model, &paper_path)?;
+            figures_of_merit(model, &study.merit)?
+        }
+        None => full_figures(study, &config.design, full, cache, &paper_path)?,
+    };
+    let best = full_figures(study, design, full, cache, &out.join("best_full_model.npz"))?;
+    let study_full = DesignStudy {
+        reference_throughput: paper.throughput,
+        case_reference_throughputs: Vec::new(),
+        ..study.clone()
+    };
+    Ok((paper, best, study_full))
+}
+
+/// [`verified_at_full`] of the config's study as JSON: `{"paper": figures, "best": figures}`,
+/// each with its objective on the full level.
+pub(crate) fn compare_at_full(
+    config: &DesignConfig,
+    design: &LanternDesign,
+    paper_model: Option<&LanternModel>,
+    out: &Path,
+    cache: Option<&Path>,
+) -> Result<serde_json::Value, CliError> {
+    std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
+    let study = DesignStudy::from_config(config, "design config")?;
+    let (paper, best, study_full) = verified_at_full(&study, config, design, paper_model, out, cache)?;
+    Ok(json!({"paper": figures_json(&study_full, &paper), "best": figures_json(&study_full, &best)}))
+}
+
 /// Figures and objective, against the floor of `study`'s level, as JSON.
 fn figures_json(study: &DesignStudy, figures: &FiguresOfMerit) -> serde_json::Value {
     let mut v = serde_json::to_value(figures).expect("figures serialise");
@@ -290,24 +335,10 @@ pub fn optimize(
         None => study.figures(&best_design, &config.fidelity.fast, None, &|| {})?,
     };
     let paper_fast = reference.figures.expect("the reference was evaluated");
-    let (paper_full, best_full) = if verify_full {
-        let paper = full_figures(
-            study,
-            &config.design,
-            &config.fidelity.full,
-            cache,
-            &out.join("paper_full_model.npz"),
-        )?;
-        let best = full_figures(
-            study,
-            &best_design,
-            &config.fidelity.full,
-            cache,
-            &out.join("best_full_model.npz"),
-        )?;
-        (Some(paper), Some(best))
+    let verified = if verify_full {
+        Some(verified_at_full(study, config, &best_design, None, out, cache)?)
     } else {
-        (None, None)
+        None
     };
     let geometry = best_design.geometry()?;
     let best_path = out.join("best.toml");
@@ -322,12 +353,10 @@ pub fn optimize(
     write_text(&best_path, &(header + &geometry.to_toml()))?;
     write_text(&out.join("best_design.toml"), &best_design.to_toml())?;
     plot_layouts(&out.join("layouts.png"), &config.design.geometry()?, &geometry)?;
-    // The full level scored against its own floor: the paper's throughput there.
-    let study_full = paper_full.map(|paper| DesignStudy {
-        reference_throughput: paper.throughput,
-        case_reference_throughputs: Vec::new(),
-        ..study.clone()
-    });
+    let (paper_full, best_full, study_full) = match verified {
+        Some((paper, best, study_full)) => (Some(paper), Some(best), Some(study_full)),
+        None => (None, None, None),
+    };
     let full_json = |f: Option<FiguresOfMerit>| f.zip(study_full.as_ref()).map(|(f, s)| figures_json(s, &f));
     let refine_json = match &refined {
         Some((study_refine, reference_refine, level, run)) => {

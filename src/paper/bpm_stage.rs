@@ -11,8 +11,10 @@ use crate::cli_error::CliError;
 use crate::commands::bpm::{branch_in_doubt, report, solves_description};
 use crate::commands::model::{build_from_basis_file, flat_jacobian_singular_values, save_with_card};
 
+/// The modes the BPM lantern's model senses: Noll 2 to 10, the paper's 9.
+pub(super) const SENSED_NOLLS: [usize; 9] = [2, 3, 4, 5, 6, 7, 8, 9, 10];
 /// The paper's lantern, as shipped in `examples/`.
-const PAPER_GEOMETRY: &str = include_str!("../../examples/paper-19port.toml");
+pub(super) const PAPER_GEOMETRY: &str = include_str!("../../examples/paper-19port.toml");
 
 pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let geometry = LanternGeometry::from_toml(PAPER_GEOMETRY, "examples/paper-19port.toml")?;
@@ -32,7 +34,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let basis_path = ctx.file("bpm_basis.npz");
     save_basis(&basis_path, &window, &ports, &run.power_z_um())?;
     let summary = report(&run, &ports, seconds, &basis_path)?;
-    let built = build_from_basis_file(Injection::default(), 9, &basis_path)?;
+    let built = build_from_basis_file(Injection::default(), SENSED_NOLLS.len(), &basis_path)?;
     save_with_card(&built.model, &built.card, &ctx.file("bpm_lantern_model.npz"))?;
     // Each port's largest power at the entrance over the solves.
     let powers: Vec<f64> = ports
@@ -62,6 +64,11 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         .iter()
         .filter_map(|p| p.largest_phase_change_rad)
         .fold(f64::NAN, f64::max);
+    let phase_text = if phase_change.is_nan() {
+        "none: one solve".to_string()
+    } else {
+        format!("{phase_change:.3} rad")
+    };
     let branch = match branch_in_doubt(&ports) {
         Some((port, change)) => format!(
             "\n\n**Warning:** port {port}'s entrance modes changed phase by {change:.2} rad between the two solves: \
@@ -79,7 +86,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
          | Gram eigenvalues of the 19 entrance fields | {:.4} .. {:.4} |\n\
          | flat-wavefront throughput of the BPM lantern (f/6.5) | {throughput:.4} |\n\
          | Jacobian singular values at flat (per rad) | {:.3e} .. {:.3e} (condition number {:.2}) |\n\
-         | largest phase change of an extrapolated entrance-mode coefficient between the solves | {phase_change:.3} rad |{branch}\n\n\
+         | largest phase change of an extrapolated entrance-mode coefficient between the solves | {phase_text} |{branch}\n\n\
          The scheme conserves the power exactly; what a port lacks at the entrance went into the absorbing \
          layers (docs/validation.md).\n\n\
          {figures}Files: `bpm_basis.npz` (fields, x_um, y_um, power_along_z, z_um), `bpm_basis.json`, `bpm_lantern_model.npz`.\n",

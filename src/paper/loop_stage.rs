@@ -1,6 +1,7 @@
 //! Stage 5: the closed loop (the paper's section 5) on its AO system: the pyramid alone and the
-//! pyramid with the ideal lantern and each reconstructor (the network trained by stage 3), for
-//! each D/r0, the same turbulence for every configuration.
+//! pyramid with the beam-propagated lantern (the paper's is lightbeam's) and each reconstructor
+//! (the BPM lantern's network trained by stage 3), for each D/r0, the same turbulence for every
+//! configuration.
 
 use lantern_calib::NeuralReconstructor;
 use lantern_loop::Scenario;
@@ -16,8 +17,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     scenario.control.frames = ctx.loop_frames;
     scenario.turbulence.d_over_r0 = ctx.loop_dr0.clone();
     scenario.validate()?;
-    let model = load_model(&ctx.file("lantern_model.npz"))?;
-    let network = NeuralReconstructor::load(&ctx.file("nn_ideal.npz"))?;
+    let model = load_model(&ctx.file("bpm_lantern_model.npz"))?;
+    let network = NeuralReconstructor::load(&ctx.file("nn_BPM.npz"))?;
     let configs: Vec<String> = CONFIGURATIONS.iter().map(|c| c.to_string()).collect();
     let result = study(
         &scenario,
@@ -104,7 +105,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let ms = result.stage_ms();
     summary.insert("ms_per_frame".into(), json!(ms.total()));
     let markdown = format!(
-        "{frames} frames at {rate} Hz per run; the lantern loop closes at frame {start}; a static {ncpa} rad focus NCPA \
+        "The BPM stage's lantern (as the paper's loop, a beam-propagated one); {frames} frames at {rate} Hz per run; the lantern loop closes at frame {start}; a static {ncpa} rad focus NCPA \
          that only the lantern sees; gain {gain}, leak {leak}, f_cutoff {cutoff} Hz; D/r0 given at {r0_nm:.0} nm (the \
          paper's code: 500 nm); the lantern's reconstructors read {ports}. Eventual Strehl at the lantern's \
          entrance (mean of the last 400 frames, or the last 40 % of shorter runs):\n\n{table}\n\

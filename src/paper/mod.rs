@@ -39,11 +39,11 @@ pub struct Context {
     pub loop_frames: usize,
     /// D/r0 values of the closed loop.
     pub loop_dr0: Vec<f64>,
-    /// Iterations of the design search (the shipped study's when not given).
+    /// Iterations of the design stage's short search (6 when not given).
     pub design_iterations: Option<u64>,
-    /// The design search's fast model (the shipped study's when not given).
+    /// The short search's fast model (the shipped study's when not given).
     pub design_fast: Option<lantern_design::Fidelity>,
-    /// Iterations of the design refinement (the shipped study's when not given).
+    /// Iterations of the short search's refinement (none when not given).
     pub design_refine_iterations: Option<u64>,
 }
 

@@ -1,5 +1,8 @@
 //! Stage 3: wavefront reconstruction on the paper's test distribution (a uniform coefficient per
 //! mode, rescaled to an RMS drawn from [0, 1] rad), for the ideal and the beam-propagated lantern.
+//! The BPM lantern's network is the paper's (its training frames, flux-matched: the closed-loop
+//! stage feeds it its normalised ports); the ideal lantern's, an extra of ours, trains on a
+//! quarter as many frames.
 
 use lantern_calib::TrainingSettings;
 use lantern_model::PortFlux;
@@ -13,6 +16,9 @@ use crate::commands::analyze::{LinearityArgs, MethodArgs, Methods, linearity, mi
 use crate::commands::nn::{TrainArgs, train};
 use crate::commands::recon::GsArgs;
 
+/// The ideal lantern's network trains on this fraction of the job's training frames.
+const IDEAL_NETWORK_SHARE: usize = 4;
+
 pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let mut rows = String::from("| lantern | method | residual RMS over [0, 1] rad input (rad) |\n|---|---|---|\n");
     let mut summary = serde_json::Map::new();
@@ -25,11 +31,15 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         ("BPM", "bpm_lantern_model.npz", "mixed_bpm.png"),
     ] {
         let model = load_model(&ctx.file(file))?;
+        let samples = match label {
+            "ideal" => ctx.nn_samples.div_ceil(IDEAL_NETWORK_SHARE),
+            _ => ctx.nn_samples,
+        };
         let training = TrainArgs {
             model: ctx.file(file),
             out: ctx.file(&format!("nn_{label}.npz")),
-            samples: ctx.nn_samples,
-            test_samples: ctx.nn_samples.div_ceil(4),
+            samples,
+            test_samples: samples.div_ceil(4),
             max_rms_rad: 1.0,
             hidden: TrainingSettings::default().hidden,
             epochs: ctx.nn_epochs,
@@ -38,15 +48,15 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             final_lr: TrainingSettings::default().final_learning_rate,
             weight_decay: TrainingSettings::default().weight_decay,
             seed: ctx.seed,
-            // The ideal lantern's network drives the closed-loop stage, which feeds it the ports
+            // The BPM lantern's network drives the closed-loop stage, which feeds it the ports
             // scaled to the flat flux: it is trained on them so.
-            flux_matched: label == "ideal",
+            flux_matched: label == "BPM",
         };
         let trained = train(&model, &training)?;
         let m = model.n_modes() as f64;
         rows_nn += &format!(
             "| {label} | {} | {:.3e} | {:.3e} | {} |\n",
-            ctx.nn_samples,
+            samples,
             trained.test_rms_rad,
             trained.test_rms_rad / m.sqrt(),
             trained.history.len()
@@ -138,7 +148,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let markdown = format!(
         "{} random mixtures of the 9 modes, noise free. `linear`: push-pull interaction matrix \
          (0.01 rad), SVD pseudo-inverse; `nn`: the paper's network (N -> 2000 -> 100 -> 9, ReLU, Adam) \
-         trained on frames of the same draw and tested on a quarter as many others (the paper: 48,000 and 12,000; the ideal lantern's network reads each frame scaled to the flat model's total flux, as the closed-loop stage feeds it); `gs`: Gerchberg-Saxton on the collapsed model, started from the linear estimate, Anderson-accelerated to the plain iteration's fixed point (a step below {:e} rad, at most {} iterations); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
+         trained on frames of the same draw and tested on a quarter as many others (the paper: 48,000 and 12,000; the ideal lantern's network, ours, a quarter as many; the BPM lantern's network reads each frame scaled to the flat model's total flux, as the closed-loop stage feeds it); `gs`: Gerchberg-Saxton on the collapsed model, started from the linear estimate, Anderson-accelerated to the plain iteration's fixed point (a step below {:e} rad, at most {} iterations); `gradient`: Levenberg-Marquardt on the exact Jacobian from the \
          network's estimate and {} seeded extra starts (tried while the misfit is not yet zero), the best misfit kept.\n\n{rows}\nThe network on its own test set (the paper measured an RMSE of \
          9.19e-2 rad):\n\n{rows_nn}\n{figures}\
          Tables: `mixed_ideal.csv`, `mixed_bpm.csv` (residual RMS per bin of input RMS); linearity sweeps \
