@@ -161,7 +161,8 @@ pub fn guard_note(run: &LoopRun) -> Option<String> {
     }
     for (name, frames) in [("range", g.range), ("misfit", g.misfit)] {
         if frames > 0 {
-            parts.push(format!("{name} guard set the lantern aside on {frames} frames"));
+            let plural = if frames == 1 { "" } else { "s" };
+            parts.push(format!("{name} guard set the lantern aside on {frames} frame{plural}"));
         }
     }
     (!parts.is_empty()).then(|| parts.join("; "))

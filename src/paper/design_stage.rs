@@ -28,6 +28,15 @@ const LOOP_RECONSTRUCTOR: &str = "gradient";
 /// shows (noise free, both lanterns correct the NCPA to the same Strehl).
 const LOOP_PHOTONS: f64 = 200.0;
 
+/// How the report names the two lanterns.
+fn lantern_label(design: &str) -> &'static str {
+    if design == "paper" {
+        "paper's lantern"
+    } else {
+        "shipped design"
+    }
+}
+
 pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let mut config = DesignConfig::from_toml(STUDY, "examples/design-19port.toml")?;
     let shipped = LanternDesign::from_toml(SHIPPED, "examples/design-19port-best.toml")?;
@@ -55,11 +64,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     for design in ["paper", "best"] {
         table += &format!(
             "| {} | {:.4e} | {:.4} | {:.3e} | {:.2} |\n",
-            if design == "paper" {
-                "paper's lantern"
-            } else {
-                "shipped design"
-            },
+            lantern_label(design),
             cell(design, "crb_rad"),
             cell(design, "throughput"),
             cell(design, "range_rms_rad"),
@@ -93,7 +98,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             .filter_map(|&d| {
                 result
                     .guard_note(LOOP_RECONSTRUCTOR, d)
-                    .map(|n| format!("D/r0 = {d}: {n}"))
+                    .map(|n| format!("{} at D/r0 = {d}: {n}", lantern_label(name)))
             })
             .collect();
         loop_summary.insert(name.into(), json!({"eventual_strehl": strehls, "guards": notes}));
