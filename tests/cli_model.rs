@@ -351,8 +351,9 @@ fn paper_job_writes_its_report_and_figures() {
             "2",
             "--calib-study-ports",
             "5",
+            // Past frame 100, where the lantern loop closes, so that the lantern acts.
             "--loop-frames",
-            "20",
+            "150",
             "--loop-dr0",
             "16",
             "--design-iterations",
@@ -450,6 +451,19 @@ fn paper_job_writes_its_report_and_figures() {
     assert!(report.contains("## Characterization") && report.contains("| BPM | entrance | 50 |"));
     let design = &summary["Lantern design"];
     assert!(design["best"]["full"]["crb_rad"].as_f64().unwrap() > 0.0, "{design}");
+    // Both lanterns ran the design's loop at the stage's D/r0, the lantern loop closed.
+    for lantern in ["paper", "best"] {
+        let strehls = design["loop"][lantern]["eventual_strehl"].as_array().unwrap();
+        assert_eq!(strehls.len(), 1, "{design}");
+        let s = strehls[0].as_f64().unwrap_or(f64::NAN);
+        assert!(s > 0.0 && s <= 1.0, "{lantern}: {s}");
+    }
+    for config in ["linear", "nn", "gs", "gradient"] {
+        let s = summary["Closed loop"][format!("D/r0=16/{config}")]
+            .as_f64()
+            .unwrap_or(f64::NAN);
+        assert!(s > 0.0 && s <= 1.0, "{config}: {s}");
+    }
     // The run's record: every stage timed, the stages adding up to within the total, the machine.
     let run = &summary["run"];
     let stages = run["stages"].as_array().unwrap();
@@ -471,7 +485,7 @@ fn paper_job_writes_its_report_and_figures() {
     assert!(stage_sum <= total && total < stage_sum + 5.0, "{run}");
     assert!(run["machine"]["threads"].as_u64().unwrap() >= 1, "{run}");
     assert!(!run["machine"]["cpu"].as_str().unwrap().is_empty(), "{run}");
-    assert_eq!(run["configuration"]["loop_frames"], 20, "{run}");
+    assert_eq!(run["configuration"]["loop_frames"], 150, "{run}");
     assert!(
         report.contains("| **total** |"),
         "the report gives the run's total time"
