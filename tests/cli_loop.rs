@@ -1,6 +1,6 @@
 //! End to end through the binary: `lantern loop` on a small scenario with the command line's
 //! overrides (`--dr0`, `--r0-wavelength-m`, `--frames`, `--lantern-photons`, `--model`, `--net`,
-//! `--seeds` with lists of photon levels),
+//! `--seeds` with lists of photon levels, `--truth-model`),
 //! its summary.json, and a bad scenario refused in one line.
 
 mod common;
@@ -311,5 +311,68 @@ fn seeds_and_photon_levels_run_the_whole_matrix() {
     let refused = run("inf,0");
     assert_eq!(refused.status.code(), Some(2), "a clap usage error");
     assert!(String::from_utf8_lossy(&refused.stderr).contains("expected photons per frame > 0, or inf"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `--truth-model`: another lantern makes the ports that `--model` reads. The model misses them
+/// and the misfit guard sets the lantern aside on every frame of the lantern loop; a truth on
+/// another pupil is refused in one line that says why.
+#[test]
+fn a_truth_lantern_that_is_not_the_model_is_set_aside_or_refused() {
+    let dir = scratch("loop-truth");
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
+    let model = common::build_model(&dir, 24);
+    let ideal = |pixels: &str, seed: &str, name: &str| {
+        let path = dir.join(name);
+        let args = [
+            "model",
+            "build",
+            "--pupil-pixels",
+            pixels,
+            "--seed",
+            seed,
+            "--out",
+            &s(&path),
+        ];
+        succeeds(lantern(&args));
+        path
+    };
+    let other = ideal("24", "2", "other.npz");
+    let coarse = ideal("12", "1", "coarse.npz");
+    let out = dir.join("out");
+    let run = |truth: &std::path::Path| {
+        lantern(&[
+            "loop",
+            "--config",
+            &s(&config),
+            "--model",
+            &s(&model),
+            "--truth-model",
+            &s(truth),
+            "--configs",
+            "single,linear",
+            "--out",
+            &s(&out),
+        ])
+    };
+    succeeds(run(&other));
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(
+        summary["scenario"]["lantern"]["truth_model"]
+            .as_str()
+            .unwrap()
+            .ends_with("other.npz")
+    );
+    let linear = summary["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["config"] == "linear")
+        .unwrap();
+    assert_eq!(linear["guard_frames"]["misfit"], 90, "{linear}");
+    assert_refused(&run(&coarse), &["truth lantern", "same ports and aperture"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -301,6 +301,40 @@ impl LanternWfs {
         y
     }
 
+    /// Measures the ports through `truth` instead of the model: the lantern on the bench, or the
+    /// beam-propagated one, while the reconstructors, the misfit and the flux normalisation keep
+    /// the model (a fitted or idealised one). No inverse crime: the loop is then tested on ports
+    /// its model did not make. Refused unless `truth` has the model's ports and pupil.
+    pub fn with_truth(mut self, truth: &LanternModel) -> Result<Self> {
+        let p = self.model.pupil_pixels();
+        let same_pupil = truth.pupil_pixels() == p
+            && truth
+                .pupil_amplitude()
+                .iter()
+                .zip(self.model.pupil_amplitude())
+                .all(|(a, b)| (*a > 0.0) == (*b > 0.0));
+        if truth.n_ports() != self.model.n_ports() || !same_pupil {
+            return Err(LoopError::Mismatch {
+                origin: "lantern wfs".into(),
+                message: format!(
+                    "the truth lantern has {} ports on a {}-pixel pupil, the model {} on {}: they must have the same ports and aperture",
+                    truth.n_ports(),
+                    truth.pupil_pixels(),
+                    self.model.n_ports(),
+                    p
+                ),
+            });
+        }
+        let peak = truth.pupil_amplitude().iter().copied().fold(0.0, f64::max);
+        let to_ports = truth.to_ports();
+        let active = &self.active;
+        self.to_ports_active = (0..truth.n_ports())
+            .flat_map(|r| active.iter().map(move |&i| (r, i)))
+            .map(|(r, i)| to_ports[r * p * p + i] * peak)
+            .collect();
+        Ok(self)
+    }
+
     /// The lantern model.
     pub fn model(&self) -> &LanternModel {
         &self.model

@@ -97,6 +97,10 @@ pub struct LanternSpec {
     /// A lantern model `.npz` (a BPM basis made into a model, or a bench-fitted one), relative
     /// to the scenario file; `None`: the ideal lantern on `pupil_pixels`.
     pub model: Option<PathBuf>,
+    /// The lantern whose ports the loop measures (`.npz`, relative to the scenario file), when it
+    /// is not `model`: e.g. the BPM lantern as the bench and its characterization-fitted model
+    /// for the reconstructors; `None`: the model makes the ports too.
+    pub truth_model: Option<PathBuf>,
     /// Pupil pixels of the ideal lantern's model (must divide the loop's).
     pub pupil_pixels: usize,
     /// Seed of the ideal lantern's propagation matrix.
@@ -115,6 +119,7 @@ impl Default for LanternSpec {
     fn default() -> Self {
         Self {
             model: None,
+            truth_model: None,
             pupil_pixels: 60,
             seed: 1,
             network: None,
@@ -192,9 +197,13 @@ impl Scenario {
         let mut scenario: Scenario =
             toml::from_str(&text).map_err(|e| scenario_error(describe_toml_error(&text, &e)))?;
         let folder = path.parent().unwrap_or(Path::new("."));
-        for file in [&mut scenario.lantern.model, &mut scenario.lantern.network]
-            .into_iter()
-            .flatten()
+        for file in [
+            &mut scenario.lantern.model,
+            &mut scenario.lantern.truth_model,
+            &mut scenario.lantern.network,
+        ]
+        .into_iter()
+        .flatten()
         {
             if file.is_relative() {
                 *file = folder.join(&*file);

@@ -603,3 +603,55 @@ fn the_grey_pupil_rim_biases_the_lantern_by_little() {
     assert!(relative > 1e-5, "the rim changes the ports: {relative:e}");
     assert!(relative < 1e-2 && rms < 1e-2, "ports {relative:e}, reading {rms:e} rad");
 }
+
+/// The truth lantern (`LanternWfs::with_truth`) makes the ports while the model reconstructs
+/// them: with the model itself as the truth the ports are the same to rounding and the loop the
+/// same run; with another lantern as the truth (another unitary) the model misses its ports and the
+/// misfit guard sets the lantern aside on every frame of the lantern loop. A truth of another
+/// pupil is refused.
+#[test]
+fn the_truth_lantern_makes_the_ports_the_model_reads() {
+    let (pupil, dm) = pupil_and_dm();
+    let model = ideal_lantern(PUPIL / 2);
+    let other = ideal_lantern_of_seed(PUPIL / 2, 2);
+    let wfs = LanternWfs::new(model.clone(), &pupil, &dm).unwrap();
+    let mut field = vec![num_complex::Complex64::default(); PUPIL * PUPIL];
+    let phase: Vec<f64> = (0..PUPIL * PUPIL).map(|i| 0.3 * ((i as f64) * 0.01).sin()).collect();
+    pupil.field_into(&phase, &mut field);
+    let own = wfs.intensities(&field);
+    let same = wfs.clone().with_truth(&model).unwrap().intensities(&field);
+    let swapped = wfs.clone().with_truth(&other).unwrap().intensities(&field);
+    let worst = |a: &[f64], b: &[f64]| a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    assert!(worst(&own, &same) < 1e-14, "{}", worst(&own, &same));
+    assert!(worst(&own, &swapped) > 1e-3, "{}", worst(&own, &swapped));
+    assert!(
+        wfs.clone()
+            .with_truth(&ideal_lantern(PUPIL / 4))
+            .unwrap_err()
+            .to_string()
+            .contains("same ports and aperture")
+    );
+
+    let control = ControlSpec {
+        frames: 150,
+        ..ControlSpec::default()
+    };
+    let linear = linear_of(&model);
+    let run = |system: &AoSystem| {
+        system
+            .run(screen(system, 2.0), Configuration::Multi(&linear), &control, &|| ())
+            .unwrap()
+    };
+    let with_truth = |truth: &LanternModel| {
+        let mut system = system();
+        system.lantern = system.lantern.clone().with_truth(truth).unwrap();
+        system
+    };
+    let honest = run(&system());
+    let same_truth = run(&with_truth(&model));
+    assert_eq!(honest.strehl, same_truth.strehl);
+    assert_eq!(honest.lantern_frames, 50);
+    let other_truth = run(&with_truth(&other));
+    assert_eq!(other_truth.lantern_frames, 0, "{:?}", other_truth.guard_frames);
+    assert_eq!(other_truth.guard_frames.misfit, 50);
+}

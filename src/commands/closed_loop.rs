@@ -51,6 +51,10 @@ pub struct LoopArgs {
     /// Lantern model (.npz), instead of the scenario's.
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// The lantern that makes the ports (.npz), when it is not `--model`: a bench or BPM lantern
+    /// against its fitted model, so the loop is not tested on its own model's ports.
+    #[arg(long)]
+    pub truth_model: Option<PathBuf>,
     /// Network weights for `nn` (and the gradient solver's warm start), instead of the scenario's.
     #[arg(long)]
     pub net: Option<PathBuf>,
@@ -222,7 +226,10 @@ pub fn study(
     calibration.finish_and_clear();
     let calibration_s = started.elapsed().as_secs_f64();
     let signals = pyramid.n_signals();
-    let lantern = LanternWfs::new(model, &pupil, &dm)?.with_flux_normalisation(scenario.lantern.normalise_flux);
+    let mut lantern = LanternWfs::new(model, &pupil, &dm)?.with_flux_normalisation(scenario.lantern.normalise_flux);
+    if let Some(path) = &scenario.lantern.truth_model {
+        lantern = lantern.with_truth(&load_model(path)?)?;
+    }
     let ncpa = scenario.ncpa.phase(&pupil)?;
     // In the loop the lantern also sees the pyramid's high-order residual, which no sensed-mode
     // screen fits: the misfit is never zero, and extra starts would be tried on every frame (so
@@ -509,6 +516,9 @@ pub fn scenario_with(args: &LoopArgs) -> Result<Scenario, CliError> {
     }
     if let Some(n) = &args.net {
         scenario.lantern.network = Some(n.clone());
+    }
+    if let Some(t) = &args.truth_model {
+        scenario.lantern.truth_model = Some(t.clone());
     }
     scenario
         .validate()

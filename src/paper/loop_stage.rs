@@ -1,10 +1,13 @@
 //! Stage 5: the closed loop (the paper's section 5) on its AO system: the pyramid alone and the
-//! pyramid with the beam-propagated lantern (the paper's is lightbeam's) and each reconstructor
-//! (the BPM lantern's network trained by stage 3), for each D/r0, the same turbulence for every
-//! configuration.
+//! pyramid with the beam-propagated lantern (the paper's is lightbeam's) and each reconstructor,
+//! for each D/r0, the same turbulence for every configuration. The BPM lantern makes the ports;
+//! the reconstructors read them with the model that characterization (stage 4) fitted to it, its
+//! first 9 modes, not with the BPM model itself; the network was trained on the BPM lantern's
+//! frames (stage 3), as one would record them on the bench.
 
 use lantern_calib::NeuralReconstructor;
 use lantern_loop::Scenario;
+use lantern_model::LanternModel;
 use lantern_model::model_file::load_model;
 use serde_json::json;
 
@@ -12,12 +15,27 @@ use super::{Context, Section, figure};
 use crate::cli_error::CliError;
 use crate::commands::closed_loop::{CONFIGURATIONS, study, write_study};
 
+/// `model` sensing only its first `m` modes (the same optics: its pupil-to-ports map is the
+/// modes' own).
+fn first_modes(model: &LanternModel, m: usize) -> Result<LanternModel, CliError> {
+    let p = model.pupil_pixels();
+    Ok(LanternModel::from_ports(
+        p,
+        model.pupil_amplitude().to_vec(),
+        model.modes()[..m * p * p].to_vec(),
+        model.to_ports(),
+        model.wavelength_m(),
+    )?)
+}
+
 pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let mut scenario = Scenario::default();
     scenario.control.frames = ctx.loop_frames;
     scenario.turbulence.d_over_r0 = ctx.loop_dr0.clone();
     scenario.validate()?;
-    let model = load_model(&ctx.file("bpm_lantern_model.npz"))?;
+    scenario.lantern.truth_model = Some(ctx.file("bpm_lantern_model.npz"));
+    let fitted = load_model(&ctx.file("characterization/fitted_lantern.npz"))?;
+    let model = first_modes(&fitted, super::bpm_stage::SENSED_NOLLS.len())?;
     let network = NeuralReconstructor::load(&ctx.file("nn_BPM.npz"))?;
     let configs: Vec<String> = CONFIGURATIONS.iter().map(|c| c.to_string()).collect();
     let result = study(
@@ -105,7 +123,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let ms = result.stage_ms();
     summary.insert("ms_per_frame".into(), json!(ms.total()));
     let markdown = format!(
-        "The BPM stage's lantern (as the paper's loop, a beam-propagated one); {frames} frames at {rate} Hz per run; the lantern loop closes at frame {start}; a static {ncpa} rad focus NCPA \
+        "The BPM stage's lantern makes the ports (as the paper's loop, a beam-propagated one); the reconstructors read them with \
+         the model characterization fitted to it (its first 9 modes), so the loop is not tested on its own model's ports; {frames} frames at {rate} Hz per run; the lantern loop closes at frame {start}; a static {ncpa} rad focus NCPA \
          that only the lantern sees; gain {gain}, leak {leak}, f_cutoff {cutoff} Hz; D/r0 given at {r0_nm:.0} nm (the \
          paper's code: 500 nm); the lantern's reconstructors read {ports}. Eventual Strehl at the lantern's \
          entrance (mean of the last 400 frames, or the last 40 % of shorter runs):\n\n{table}\n\
