@@ -194,19 +194,20 @@ fn the_loop_does_not_depend_on_the_thread_count() {
     std::fs::write(&config, SMALL).unwrap();
     let run = |threads: &str| {
         let out = dir.join(format!("out-{threads}"));
-        let result = std::process::Command::new(env!("CARGO_BIN_EXE_lantern"))
-            .env("RAYON_NUM_THREADS", threads)
-            .args([
-                "loop",
-                "--config",
-                config.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-            ])
-            .args(["--configs", "single,linear,gradient", "--frames", "30", "--seed", "3"])
-            .output()
-            .unwrap();
-        succeeds(result);
+        let args = [
+            "loop",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--configs",
+            "single,linear,gradient",
+            "--frames",
+            "30",
+            "--seed",
+            "3",
+        ];
+        succeeds(common::lantern_with_env(&args, &[("RAYON_NUM_THREADS", Some(threads))]));
         let summary: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
         // Every run's eventual Strehl to the last bit (strehl.csv rounds to 6 decimals).

@@ -557,8 +557,7 @@ fn every_simd_level_gives_the_same_intensities() {
     write_f64(&coefficients, &[5, 9], &c);
     let eval = |level: Option<&str>| {
         let out_path = dir.join(format!("y-{}.npy", level.unwrap_or("auto")));
-        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_lantern"));
-        command.args([
+        let args = [
             "model",
             "eval",
             "--model",
@@ -567,12 +566,10 @@ fn every_simd_level_gives_the_same_intensities() {
             coefficients.to_str().unwrap(),
             "--out",
             out_path.to_str().unwrap(),
-        ]);
-        if let Some(level) = level {
-            command.env("LANTERN_SIMD", level);
-        }
-        let out = command.output().unwrap();
-        (out.clone(), out.status.success().then(|| read_f64(&out_path).1))
+        ];
+        let out = common::lantern_with_env(&args, &[("LANTERN_SIMD", level)]);
+        let y = out.status.success().then(|| read_f64(&out_path).1);
+        (out, y)
     };
     let (_, reference) = eval(None);
     let reference = reference.expect("the default level runs");

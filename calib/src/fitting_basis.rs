@@ -48,15 +48,7 @@ impl FittingBasis {
                 needed: zernikes.max(1),
             });
         }
-        let pixels = model.pupil_pixels() * model.pupil_pixels();
-        let sensed = LanternModel::new(
-            model.pupil_pixels(),
-            model.pupil_amplitude().to_vec(),
-            model.modes()[..zernikes * pixels].to_vec(),
-            model.to_basis().to_vec(),
-            model.propagation().to_vec(),
-            model.wavelength_m(),
-        )?;
+        let sensed = model.with_first_modes(zernikes)?;
         let linear = LinearReconstructor::calibrate(&sensed, PUSH_PULL_RAD, Regularisation::Cutoff { fraction: 0.0 })?;
         let im = Mat::<f64>::from_fn(n, zernikes, |i, k| linear.interaction[i * zernikes + k]);
         let svd = im

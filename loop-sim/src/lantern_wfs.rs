@@ -100,12 +100,7 @@ impl LanternWfs {
             });
         }
         let active: Vec<usize> = (0..p * p).filter(|&i| amplitude[i] > 0.0).collect();
-        let to_ports = model.to_ports();
-        let ports = model.n_ports();
-        let to_ports_active = (0..ports)
-            .flat_map(|r| active.iter().map(move |&i| (r, i)))
-            .map(|(r, i)| to_ports[r * p * p + i] * peak)
-            .collect();
+        let to_ports_active = ports_on_active(&model, &active);
         let to_dm = mode_map(&model, &active, pupil.spec.diameter_m, dm)?;
         Ok(Self {
             binning,
@@ -325,13 +320,7 @@ impl LanternWfs {
                 ),
             });
         }
-        let peak = truth.pupil_amplitude().iter().copied().fold(0.0, f64::max);
-        let to_ports = truth.to_ports();
-        let active = &self.active;
-        self.to_ports_active = (0..truth.n_ports())
-            .flat_map(|r| active.iter().map(move |&i| (r, i)))
-            .map(|(r, i)| to_ports[r * p * p + i] * peak)
-            .collect();
+        self.to_ports_active = ports_on_active(truth, &self.active);
         Ok(self)
     }
 
@@ -368,6 +357,18 @@ impl LanternWfs {
             .filter(|&k| self.to_dm[k * m..(k + 1) * m].iter().any(|v| v.abs() > 1e-3))
             .collect()
     }
+}
+
+/// `[N x A]`: `model`'s pupil-to-ports operator on the `active` pixels of its pupil, for a field
+/// of unit amplitude there (the operator times the pupil's peak amplitude).
+fn ports_on_active(model: &LanternModel, active: &[usize]) -> Vec<C64> {
+    let pixels = model.pupil_pixels() * model.pupil_pixels();
+    let peak = model.pupil_amplitude().iter().copied().fold(0.0, f64::max);
+    let to_ports = model.to_ports();
+    to_ports
+        .chunks_exact(pixels)
+        .flat_map(|row| active.iter().map(move |&i| row[i] * peak))
+        .collect()
 }
 
 /// Mean of each `b x b` block of an `n x n` field.

@@ -142,15 +142,7 @@ fn the_same_seed_gives_the_same_run() {
 fn a_reconstructor_of_another_lantern_is_refused() {
     let system = system();
     let other = ideal_lantern(PUPIL / 2);
-    let three_modes = LanternModel::new(
-        other.pupil_pixels(),
-        other.pupil_amplitude().to_vec(),
-        other.modes()[..3 * other.pupil_pixels().pow(2)].to_vec(),
-        other.to_basis().to_vec(),
-        other.propagation().to_vec(),
-        other.wavelength_m(),
-    )
-    .unwrap();
+    let three_modes = other.with_first_modes(3).unwrap();
     let linear = linear_of(&three_modes);
     let control = ControlSpec {
         frames: 5,

@@ -235,6 +235,19 @@ impl LanternModel {
         )
     }
 
+    /// The same optics sensing only its first `m` modes (a model fitted on Noll 2..19 read as the
+    /// paper's 9); refused unless `1 <= m <= M`.
+    pub fn with_first_modes(&self, m: usize) -> Result<Self> {
+        if m == 0 || m > self.n_modes() {
+            return Err(ModelError::Parameter {
+                name: "sensed modes",
+                value: m as f64,
+                expected: format!("1 to the model's {}", self.n_modes()),
+            });
+        }
+        self.with_modes(self.modes()[..m * self.pupil_pixels * self.pupil_pixels].to_vec())
+    }
+
     /// The same optics with another propagation matrix (as fitted by characterization).
     pub fn with_propagation(&self, propagation: Vec<C64>) -> Result<Self> {
         Self::new(

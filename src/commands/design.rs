@@ -189,15 +189,15 @@ pub(crate) fn named_fidelity(config: &DesignConfig, name: &str) -> Result<Fideli
     }
 }
 
-/// The figures of a design at the full level, with a progress bar over the BPM steps; its lantern
-/// model is saved to `model_path` (for `lantern loop --model`, `lantern recon`, ...).
-fn full_figures(
+/// A design's lantern model at the full level, with a progress bar over the BPM steps; saved to
+/// `model_path` (for `lantern loop --model`, `lantern recon`, ...).
+fn full_model(
     study: &DesignStudy,
     design: &LanternDesign,
     fidelity: &Fidelity,
     cache: Option<&Path>,
     model_path: &Path,
-) -> Result<FiguresOfMerit, CliError> {
+) -> Result<LanternModel, CliError> {
     let geometry = design.geometry()?;
     let steps = fidelity
         .basis_run(&geometry)?
@@ -214,56 +214,70 @@ fn full_figures(
     bar.finish_and_clear();
     let model = model?;
     save_model(&model, model_path)?;
-    Ok(figures_of_merit(&model, &study.merit)?)
+    Ok(model)
+}
+
+/// The paper's lantern (the config's design) and a design on the full level.
+pub(crate) struct FullLevel {
+    pub paper: FiguresOfMerit,
+    pub best: FiguresOfMerit,
+    pub paper_model: LanternModel,
+    pub best_model: LanternModel,
+    /// The study scored against the full level's own floor: the paper's throughput there.
+    pub study: DesignStudy,
 }
 
 /// The paper's lantern (the config's design, or `paper_model` where it is already made on the full
-/// level) and `design` at the full level, their lantern models saved to
-/// `out/paper_full_model.npz` and `out/best_full_model.npz`; with `study` scored against the full
-/// level's own floor, the paper's throughput there.
+/// level) and `design` on the full level, their lantern models saved to
+/// `out/paper_full_model.npz` and `out/best_full_model.npz`.
 fn verified_at_full(
     study: &DesignStudy,
     config: &DesignConfig,
     design: &LanternDesign,
-    paper_model: Option<&LanternModel>,
+    paper_model: Option<LanternModel>,
     out: &Path,
     cache: Option<&Path>,
-) -> Result<(FiguresOfMerit, FiguresOfMerit, DesignStudy), CliError> {
+) -> Result<FullLevel, CliError> {
     let full = &config.fidelity.full;
     let paper_path = out.join("paper_full_model.npz");
-    let paper = match paper_model {
+    let paper_model = match paper_model {
         Some(model) => {
-            save_model(model, &paper_path)?;
-            figures_of_merit(model, &study.merit)?
+            save_model(&model, &paper_path)?;
+            model
         }
-        None => full_figures(study, &config.design, full, cache, &paper_path)?,
+        None => full_model(study, &config.design, full, cache, &paper_path)?,
     };
-    let best = full_figures(study, design, full, cache, &out.join("best_full_model.npz"))?;
-    let study_full = DesignStudy {
-        reference_throughput: paper.throughput,
-        case_reference_throughputs: Vec::new(),
-        ..study.clone()
-    };
-    Ok((paper, best, study_full))
+    let best_model = full_model(study, design, full, cache, &out.join("best_full_model.npz"))?;
+    let paper = figures_of_merit(&paper_model, &study.merit)?;
+    let best = figures_of_merit(&best_model, &study.merit)?;
+    Ok(FullLevel {
+        study: DesignStudy {
+            reference_throughput: paper.throughput,
+            case_reference_throughputs: Vec::new(),
+            ..study.clone()
+        },
+        paper,
+        best,
+        paper_model,
+        best_model,
+    })
 }
 
-/// [`verified_at_full`] of the config's study as JSON: `{"paper": figures, "best": figures}`,
-/// each with its objective on the full level.
+/// [`verified_at_full`] of the config's study, `design` against the paper's lantern.
 pub(crate) fn compare_at_full(
     config: &DesignConfig,
     design: &LanternDesign,
-    paper_model: Option<&LanternModel>,
+    paper_model: Option<LanternModel>,
     out: &Path,
     cache: Option<&Path>,
-) -> Result<serde_json::Value, CliError> {
+) -> Result<FullLevel, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
     let study = DesignStudy::from_config(config, "design config")?;
-    let (paper, best, study_full) = verified_at_full(&study, config, design, paper_model, out, cache)?;
-    Ok(json!({"paper": figures_json(&study_full, &paper), "best": figures_json(&study_full, &best)}))
+    verified_at_full(&study, config, design, paper_model, out, cache)
 }
 
 /// Figures and objective, against the floor of `study`'s level, as JSON.
-fn figures_json(study: &DesignStudy, figures: &FiguresOfMerit) -> serde_json::Value {
+pub(crate) fn figures_json(study: &DesignStudy, figures: &FiguresOfMerit) -> serde_json::Value {
     let mut v = serde_json::to_value(figures).expect("figures serialise");
     v["objective"] = json!(study.weights.value(figures, study.reference_throughput));
     v
@@ -354,7 +368,7 @@ pub fn optimize(
     write_text(&out.join("best_design.toml"), &best_design.to_toml())?;
     plot_layouts(&out.join("layouts.png"), &config.design.geometry()?, &geometry)?;
     let (paper_full, best_full, study_full) = match verified {
-        Some((paper, best, study_full)) => (Some(paper), Some(best), Some(study_full)),
+        Some(v) => (Some(v.paper), Some(v.best), Some(v.study)),
         None => (None, None, None),
     };
     let full_json = |f: Option<FiguresOfMerit>| f.zip(study_full.as_ref()).map(|(f, s)| figures_json(s, &f));

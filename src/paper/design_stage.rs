@@ -14,7 +14,7 @@ use serde_json::json;
 use super::{Context, Section, figure};
 use crate::cli_error::CliError;
 use crate::commands::closed_loop::study as loop_study;
-use crate::commands::design::{compare_at_full, optimize};
+use crate::commands::design::{compare_at_full, figures_json, optimize};
 
 /// The study, as shipped in `examples/`.
 const STUDY: &str = include_str!("../../examples/design-19port.toml");
@@ -56,7 +56,11 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     } else {
         None
     };
-    let full = compare_at_full(&config, &shipped, paper_model.as_ref(), &dir, ctx.cache_dir.as_deref())?;
+    let verified = compare_at_full(&config, &shipped, paper_model, &dir, ctx.cache_dir.as_deref())?;
+    let full = json!({
+        "paper": figures_json(&verified.study, &verified.paper),
+        "best": figures_json(&verified.study, &verified.best),
+    });
     let cell = |design: &str, key: &str| full[design][key].as_f64().unwrap_or(f64::NAN);
     let mut table = String::from(
         "| design | CRB (rad) | throughput | range residual (rad) | condition number |\n|---|---|---|---|---|\n",
@@ -82,8 +86,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let mut loop_rows = String::new();
     let mut loop_summary = serde_json::Map::new();
     let mut eventual = Vec::new();
-    for name in ["paper", "best"] {
-        let model = load_model(&dir.join(format!("{name}_full_model.npz")))?;
+    for (name, model) in [("paper", verified.paper_model), ("best", verified.best_model)] {
         let result = loop_study(&scenario, model, None, &configs, &[ctx.seed], &[Some(LOOP_PHOTONS)])?;
         let strehls: Vec<f64> = scenario
             .turbulence

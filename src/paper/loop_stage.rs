@@ -7,26 +7,13 @@
 
 use lantern_calib::NeuralReconstructor;
 use lantern_loop::Scenario;
-use lantern_model::LanternModel;
 use lantern_model::model_file::load_model;
 use serde_json::json;
 
 use super::{Context, Section, figure};
 use crate::cli_error::CliError;
 use crate::commands::closed_loop::{CONFIGURATIONS, study, write_study};
-
-/// `model` sensing only its first `m` modes (the same optics: its pupil-to-ports map is the
-/// modes' own).
-fn first_modes(model: &LanternModel, m: usize) -> Result<LanternModel, CliError> {
-    let p = model.pupil_pixels();
-    Ok(LanternModel::from_ports(
-        p,
-        model.pupil_amplitude().to_vec(),
-        model.modes()[..m * p * p].to_vec(),
-        model.to_ports(),
-        model.wavelength_m(),
-    )?)
-}
+use crate::commands::loop_matrix;
 
 pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let mut scenario = Scenario::default();
@@ -35,7 +22,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     scenario.validate()?;
     scenario.lantern.truth_model = Some(ctx.file("bpm_lantern_model.npz"));
     let fitted = load_model(&ctx.file("characterization/fitted_lantern.npz"))?;
-    let model = first_modes(&fitted, super::bpm_stage::SENSED_NOLLS.len())?;
+    let model = fitted.with_first_modes(super::bpm_stage::SENSED_NOLLS.len())?;
     let network = NeuralReconstructor::load(&ctx.file("nn_BPM.npz"))?;
     let configs: Vec<String> = CONFIGURATIONS.iter().map(|c| c.to_string()).collect();
     let result = study(
@@ -86,20 +73,11 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     }
     // The paper: every multi-WFS configuration above the pyramid alone up to moderate D/r0, below it
     // at the highest.
-    let cells: Vec<(f64, f64)> = scenario
-        .turbulence
-        .d_over_r0
+    let cells = loop_matrix::cells(&result);
+    let compared: Vec<_> = cells.iter().filter(|c| c.single.is_some()).collect();
+    let held = compared
         .iter()
-        .flat_map(|&d| {
-            configs
-                .iter()
-                .filter(|c| *c != "single")
-                .filter_map(move |c| Some((study_result.eventual(c, d)?, study_result.eventual("single", d)?)))
-        })
-        .collect();
-    let held = cells
-        .iter()
-        .filter(|(multi, single)| multi >= &(single - 0.005))
+        .filter(|c| c.difference() >= -loop_matrix::LOSS_TOLERANCE)
         .count();
     let figures = [
         figure(
@@ -114,8 +92,9 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             "Eventual Strehl",
             "loop/eventual_strehl.png",
             &format!(
-                "Eventual Strehl against D/r0. The paper finds every multi-WFS configuration above the pyramid alone up to moderate D/r0 and below it at the highest; here {held} of {} multi-WFS runs end at or above the pyramid alone (within 0.005).",
-                cells.len()
+                "Eventual Strehl against D/r0. The paper finds every multi-WFS configuration above the pyramid alone up to moderate D/r0 and below it at the highest; here {held} of {} multi-WFS runs end at or above the pyramid alone (within {}).",
+                compared.len(),
+                loop_matrix::LOSS_TOLERANCE
             ),
         ),
     ]

@@ -8,10 +8,20 @@ use std::process::{Command, Output};
 
 /// Runs the `lantern` binary.
 pub fn lantern(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_lantern"))
-        .args(args)
-        .output()
-        .expect("the binary runs")
+    lantern_with_env(args, &[])
+}
+
+/// Runs the `lantern` binary with environment variables set (`Some`) or removed (`None`).
+pub fn lantern_with_env(args: &[&str], env: &[(&str, Option<&str>)]) -> Output {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_lantern"));
+    command.args(args);
+    for &(name, value) in env {
+        match value {
+            Some(v) => command.env(name, v),
+            None => command.env_remove(name),
+        };
+    }
+    command.output().expect("the binary runs")
 }
 
 /// A fresh scratch folder for one test.
