@@ -62,6 +62,43 @@ fn gradient_retrieval_recovers_random_aberrations_to_1e8() {
     }
 }
 
+/// Ports that no coefficients explain (a 2 % pattern the modes cannot make, as a residual's halo
+/// or noise leaves): the solver stops at the minimum by its relative test, where the run to the
+/// end (the test off, until the steps stall) ends.
+#[test]
+fn gradient_retrieval_stops_at_a_minimum_that_does_not_fit_the_ports() {
+    let model = paper_model();
+    let linear = LinearReconstructor::calibrate(&model, 0.01, Regularisation::Cutoff { fraction: 1e-3 }).unwrap();
+    let settings = |relative_tolerance| GradientSettings {
+        extra_starts: 0,
+        relative_tolerance,
+        ..GradientSettings::default()
+    };
+    let early = GradientRetrieval::new(&model, settings(1e-10), Some(&linear));
+    let to_the_end = GradientRetrieval::new(&model, settings(0.0), Some(&linear));
+    let mut rng = StdRng::seed_from_u64(5);
+    let weights = vec![1.0; 19];
+    for k in 0..8 {
+        let c = draw(&mut rng, 9, 0.5);
+        let y: Vec<f64> = model
+            .intensities(&c)
+            .iter()
+            .enumerate()
+            .map(|(i, v)| v * (1.0 + 0.02 * ((i * 7 + k) as f64).sin()))
+            .collect();
+        let start = linear.reconstruct(&y).unwrap();
+        let (a, chi_a) = early.solve_from(&start, &y, &weights);
+        let (b, chi_b) = to_the_end.solve_from(&start, &y, &weights);
+        assert!(chi_b > 1e-10, "the ports must not be explained: {chi_b:e}");
+        let gap = norm(&a.iter().zip(&b).map(|(p, q)| p - q).collect::<Vec<_>>());
+        assert!(gap < 1e-6, "frame {k}: {gap:e} rad from the run to the end");
+        assert!(
+            (chi_a - chi_b).abs() <= 1e-9 * chi_b,
+            "frame {k}: misfit {chi_a:e} against {chi_b:e}"
+        );
+    }
+}
+
 #[test]
 fn frames_are_checked() {
     let model = paper_model();

@@ -167,9 +167,13 @@ impl Configuration<'_> {
 pub struct StageTimes {
     pub turbulence: f64,
     pub dm: f64,
+    /// The pyramid's optics and detector, to its signal.
     pub pyramid: f64,
+    /// The lantern's ports from the field at its entrance.
     pub lantern: f64,
+    /// The real-time path: both reconstructions, the guards, the filters and the integrator.
     pub reconstruction: f64,
+    /// The field at the lantern's entrance and the science camera (the NCPA added) and its Strehl.
     pub strehl: f64,
 }
 
@@ -223,6 +227,11 @@ pub struct LoopRun {
     /// The DM commands after the last frame.
     pub final_commands: Vec<f64>,
     pub times: StageTimes,
+    /// Wall time of the real-time path on each frame from `lantern_start_frame` on, in seconds:
+    /// the pyramid's reconstruction and, in a multi-WFS run, the lantern's (its signal, the
+    /// reconstructor, the misfit and the guards, the filters), then the integrator; not the
+    /// simulated optics. Timed inside a run, so runs in parallel share the cores and caches.
+    pub realtime_s: Vec<f64>,
 }
 
 /// How often each guard of [`ControlSpec`] set the lantern aside in a run, in frames.
@@ -324,13 +333,15 @@ impl AoSystem {
             guard_frames: GuardFrames::default(),
             final_commands: Vec::new(),
             times: StageTimes::default(),
+            realtime_s: Vec::with_capacity(control.frames.saturating_sub(control.lantern_start_frame)),
         };
-        let t = &mut run.times;
+        let mut t = StageTimes::default();
         let mut photon_draws = self.lantern.noise_generator();
         let (mut misfit_sum, mut misfit_frames) = (0.0, 0usize);
         let mut flux_guard = FluxGuard::new(control.lantern_flux_drop_max);
         for frame in 0..control.frames {
             let mut clock = Instant::now();
+            let realtime_before = t.reconstruction;
             if frame > 0 {
                 screen.advance(dt)?;
             }
@@ -351,6 +362,7 @@ impl AoSystem {
                 *r += n;
             }
             self.pupil.field_into(&residual, &mut field);
+            lap(&mut t.strehl, &mut clock);
             if let Configuration::Multi(reconstructor) = config
                 && frame + FLUX_WINDOW_FRAMES >= control.lantern_start_frame
             {
@@ -395,11 +407,16 @@ impl AoSystem {
                     lap(&mut t.reconstruction, &mut clock);
                 }
             }
+            integrator.update(&error);
+            lap(&mut t.reconstruction, &mut clock);
+            if frame >= control.lantern_start_frame {
+                run.realtime_s.push(t.reconstruction - realtime_before);
+            }
             run.strehl.push(strehl_on_axis(&field, &self.pupil.amplitude));
             lap(&mut t.strehl, &mut clock);
-            integrator.update(&error);
             progress();
         }
+        run.times = t;
         run.final_commands = integrator.commands().to_vec();
         run.mean_lantern_misfit = misfit_sum / misfit_frames.max(1) as f64;
         run.lantern_tripped_at = flux_guard.tripped_at();

@@ -2,7 +2,7 @@
 //! ([`turbulence`]), a modal DM ([`modal_dm`]), a modulated pyramid ([`pyramid`]) and its
 //! reconstructor ([`pyramid_calibration`]), the photonic lantern as a second sensor
 //! ([`lantern_wfs`]), the complementary temporal filters ([`temporal_filter`]), a leaky
-//! integrator ([`integrator`]), the Strehl ratio ([`science`]), the loop itself
+//! integrator ([`integrator`]), the real-time path's latency ([`latency`]), the Strehl ratio ([`science`]), the loop itself
 //! ([`closed_loop`]) and its TOML scenario ([`scenario`]).
 
 pub mod closed_loop;
@@ -10,6 +10,7 @@ pub mod error;
 pub mod flux_guard;
 pub mod integrator;
 pub mod lantern_wfs;
+pub mod latency;
 pub mod modal_dm;
 pub mod pupil;
 pub mod pyramid;
@@ -25,4 +26,5 @@ pub use closed_loop::{
 };
 pub use error::{LoopError, Result};
 pub use lantern_calib;
+pub use latency::Latency;
 pub use scenario::Scenario;

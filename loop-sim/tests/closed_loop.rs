@@ -228,6 +228,70 @@ fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
     assert!((a - b).abs() < 1e-9, "guarded {a} vs single {b}");
 }
 
+/// A reconstructor that reads `tip_rad` too much tip (Noll 2) on every frame.
+struct TippedReading<'a> {
+    inner: &'a dyn Reconstructor,
+    tip_rad: f64,
+}
+
+impl Reconstructor for TippedReading<'_> {
+    fn name(&self) -> &str {
+        "tipped"
+    }
+    fn n_ports(&self) -> usize {
+        self.inner.n_ports()
+    }
+    fn n_modes(&self) -> usize {
+        self.inner.n_modes()
+    }
+    fn reconstruct_checked(&self, intensities: &[f64]) -> Vec<f64> {
+        let mut c = self.inner.reconstruct_checked(intensities);
+        c[0] += self.tip_rad;
+        c
+    }
+}
+
+/// The range guard alone (the misfit and flux guards off): a reading 2 rad off in tip disagrees
+/// with the pyramid by 2/3 rad RMS over the 9 sensed modes, beyond the 0.6 rad range, so every
+/// frame of the lantern loop sets it aside and the loop is the pyramid's; without the guard the
+/// tip is written onto the DM.
+#[test]
+fn the_range_guard_sets_aside_a_reading_far_from_the_pyramids() {
+    let system = system();
+    let linear = linear_of(system.lantern.model());
+    let tipped = TippedReading {
+        inner: &linear,
+        tip_rad: 2.0,
+    };
+    let guarded = ControlSpec {
+        frames: 150,
+        lantern_misfit_max: f64::INFINITY,
+        lantern_flux_drop_max: f64::INFINITY,
+        ..ControlSpec::default()
+    };
+    assert!((guarded.lantern_range_rad - 0.6).abs() < 1e-12);
+    let unguarded = ControlSpec {
+        lantern_range_rad: f64::INFINITY,
+        ..guarded
+    };
+    let run = |config, control: &ControlSpec| system.run(screen(&system, 2.0), config, control, &|| ()).unwrap();
+    let single = run(Configuration::Single, &guarded);
+    let safe = run(Configuration::Multi(&tipped), &guarded);
+    assert_eq!(safe.lantern_frames, 0);
+    assert_eq!(safe.guard_frames.range, 50);
+    assert_eq!(safe.guard_frames.misfit + safe.guard_frames.flux, 0);
+    let (a, b) = (
+        lantern_loop::eventual_strehl(&safe.strehl),
+        lantern_loop::eventual_strehl(&single.strehl),
+    );
+    assert!((a - b).abs() < 1e-9, "guarded {a} vs single {b}");
+    let blind = run(Configuration::Multi(&tipped), &unguarded);
+    assert_eq!(blind.lantern_frames, 50);
+    assert_eq!(blind.guard_frames, lantern_loop::GuardFrames::default());
+    let c = lantern_loop::eventual_strehl(&blind.strehl);
+    assert!(c < b - 0.05, "the tipped reading should cost the loop: {c} against {b}");
+}
+
 /// Light that the residual's high orders scatter beyond the lantern's guided modes lowers every
 /// port alike (a phase grating of amplitude `a` keeps `J0(a)^2` of the flux in the zeroth order).
 /// The model's sensed modes make no such drop, so the raw intensities read as a low-order

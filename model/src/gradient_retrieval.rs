@@ -35,6 +35,13 @@ pub struct GradientSettings {
     pub max_iterations: usize,
     /// Stop when the misfit falls below this.
     pub tolerance: f64,
+    /// Stop at a minimum that does not fit the ports exactly (the modes cannot describe the
+    /// field, or noise): when the Gauss-Newton model of the misfit promises less than this
+    /// fraction of it (MINPACK's relative reduction test, on the undamped step).
+    pub relative_tolerance: f64,
+    /// Also solve from the twin image of each local solution that does not explain the ports
+    /// exactly (a global search; a local solve in a closed loop, near its warm start, skips it).
+    pub twin_image: bool,
     /// Starts beyond the warm start, drawn in a ball of `start_radius_rad` RMS.
     pub extra_starts: usize,
     pub start_radius_rad: f64,
@@ -49,6 +56,8 @@ impl Default for GradientSettings {
         Self {
             max_iterations: 100,
             tolerance: 1e-24,
+            relative_tolerance: 1e-10,
+            twin_image: true,
             extra_starts: 16,
             start_radius_rad: 0.6,
             seed: 1,
@@ -92,6 +101,22 @@ pub fn twin_signs(model: &LanternModel) -> Vec<f64> {
         .collect()
 }
 
+/// The misfit reduction `g^T N^-1 g / 2` that the Gauss-Newton model with normal matrix `N`
+/// promises from a point of gradient `g`; infinite where `N` has no Cholesky factor (no
+/// promise can be read, so the solver goes on).
+fn gauss_newton_gain(normal: &Mat<f64>, gradient: &[f64]) -> f64 {
+    let m = gradient.len();
+    let ridged = Mat::<f64>::from_fn(m, m, |a, b| {
+        normal[(a, b)] + if a == b { 1e-12 * normal[(a, a)].max(1e-12) } else { 0.0 }
+    });
+    let Ok(llt) = ridged.llt(Side::Lower) else {
+        return f64::INFINITY;
+    };
+    let g = Mat::<f64>::from_fn(m, 1, |a, _| gradient[a]);
+    let x = llt.solve(&g);
+    0.5 * (0..m).map(|a| gradient[a] * x[(a, 0)]).sum::<f64>()
+}
+
 impl<'a> GradientRetrieval<'a> {
     /// A solver on `model`, warm-started from `warm_start` (else from flat).
     pub fn new(model: &'a LanternModel, settings: GradientSettings, warm_start: Option<&'a dyn Reconstructor>) -> Self {
@@ -103,10 +128,11 @@ impl<'a> GradientRetrieval<'a> {
         }
     }
 
-    /// Solves from `start`, then from the twin of the solution found; the better one.
+    /// Solves from `start`, then (with `twin_image`) from the twin of the solution found; the
+    /// better one.
     fn solve_with_twin(&self, start: &[f64], measured: &[f64], weights: &[f64]) -> (Vec<f64>, f64) {
         let (c, chi) = self.solve_from(start, measured, weights);
-        if chi < self.settings.tolerance {
+        if chi < self.settings.tolerance || !self.settings.twin_image {
             return (c, chi);
         }
         let twin: Vec<f64> = c
@@ -134,14 +160,17 @@ impl<'a> GradientRetrieval<'a> {
         let misfit = |y: &[f64]| -> f64 { (0..n).map(|i| 0.5 * weights[i] * (y[i] - measured[i]).powi(2)).sum() };
         let flux: f64 = measured.iter().sum();
         let matched = self.settings.flux.is_matched() && flux > 0.0;
-        let evaluate = |c: &[f64], y: &mut [f64], j: &mut [f64], ws: &mut Workspace| {
-            model.jacobian_into(c, y, j, ws);
+        // The intensities and Jacobian at the point `ws` was last evaluated at (the start, then
+        // each accepted trial), matched to the measured flux where the ports are normalised.
+        let jacobian_here = |y: &mut [f64], j: &mut [f64], ws: &Workspace| {
+            model.jacobian_at_workspace(ws, y, j);
             if matched {
                 match_jacobian_to_flux(y, j, m, flux);
             }
         };
         let mut c = start.to_vec();
-        evaluate(&c, &mut y, &mut j, &mut ws);
+        model.port_amplitudes_with(&c, &mut ws);
+        jacobian_here(&mut y, &mut j, &ws);
         let mut chi = misfit(&y);
         let mut mu = 1e-3;
         let mut trial = vec![0.0; m];
@@ -156,6 +185,9 @@ impl<'a> GradientRetrieval<'a> {
             let normal = Mat::<f64>::from_fn(m, m, |a, b| {
                 (0..n).map(|i| weights[i] * j[i * m + a] * j[i * m + b]).sum()
             });
+            if gauss_newton_gain(&normal, &gradient) <= self.settings.relative_tolerance * chi {
+                break;
+            }
             let mut improved = false;
             for _ in 0..30 {
                 let damped = Mat::<f64>::from_fn(m, m, |a, b| {
@@ -188,7 +220,8 @@ impl<'a> GradientRetrieval<'a> {
             if !improved {
                 break;
             }
-            evaluate(&c, &mut y, &mut j, &mut ws);
+            // `ws` holds the accepted trial's forward pass.
+            jacobian_here(&mut y, &mut j, &ws);
         }
         (c, chi)
     }

@@ -456,6 +456,14 @@ impl LanternModel {
         ws: &mut Workspace,
     ) {
         self.port_amplitudes_with(coefficients, ws);
+        self.jacobian_at_workspace(ws, intensities, jacobian);
+    }
+
+    /// Intensities and the Jacobian at the coefficients `ws` was last evaluated at by this model
+    /// (`intensities_into`, `port_amplitudes_with` or `jacobian_into`), without repeating the
+    /// forward pass: an iterative solver that accepts a trial point it has just evaluated gets
+    /// its Jacobian for the cost of the Jacobian alone.
+    pub fn jacobian_at_workspace(&self, ws: &Workspace, intensities: &mut [f64], jacobian: &mut [f64]) {
         for (y, v) in intensities.iter_mut().zip(&ws.amplitudes) {
             *y = v.norm_sqr();
         }

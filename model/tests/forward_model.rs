@@ -82,6 +82,27 @@ fn jacobian_matches_central_differences() {
     }
 }
 
+/// The Jacobian read from a workspace's last forward pass is the one at that pass's coefficients,
+/// also after the workspace has served other points.
+#[test]
+fn jacobian_at_the_workspace_is_the_jacobian_at_its_last_evaluation() {
+    let model = paper_optics(7).collapse().unwrap();
+    let (n, m) = (model.n_ports(), model.n_modes());
+    let mut ws = model.workspace();
+    let (mut y, mut j) = (vec![0.0; n], vec![0.0; n * m]);
+    for (seed, rms) in [(1, 0.3), (2, 1.0), (3, 0.05)] {
+        let c = coefficients(seed, m, rms);
+        let mut intensities = vec![0.0; n];
+        model.jacobian_into(&coefficients(seed + 10, m, 0.7), &mut y, &mut j, &mut ws);
+        model.intensities_into(&c, &mut intensities, &mut ws);
+        model.jacobian_at_workspace(&ws, &mut y, &mut j);
+        let (want_y, want_j) = model.jacobian(&c);
+        assert_eq!(y, want_y);
+        assert_eq!(y, intensities);
+        assert_eq!(j, want_j, "rms {rms}");
+    }
+}
+
 #[test]
 fn gradient_and_products_agree_with_the_jacobian() {
     let model = paper_optics(11).collapse().unwrap();

@@ -93,6 +93,8 @@ pub struct MixedStudy {
 pub struct Methods<'a> {
     /// Extra starts of the gradient solver.
     pub starts: usize,
+    /// Whether the gradient solver also starts from each local solution's twin image.
+    pub twin_image: bool,
     /// Seed of those starts.
     pub seed: u64,
     /// A trained network: studied too, and the gradient solver's warm start.
@@ -116,6 +118,7 @@ pub fn with_reconstructors<T>(
         LinearReconstructor::calibrate_reading(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 }, methods.flux)?;
     let settings = GradientSettings {
         extra_starts: methods.starts,
+        twin_image: methods.twin_image,
         seed: methods.seed,
         flux: methods.flux,
         ..GradientSettings::default()
@@ -260,6 +263,7 @@ pub fn linearity(
     let mut csv = format!("method,mode,injected_rad,{}\n", header.join(","));
     let methods = Methods {
         starts: args.methods.starts,
+        twin_image: true,
         seed: args.methods.seed,
         network,
         gs: args.methods.gs,
@@ -331,6 +335,7 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
     let network = load_optional_network(args.methods.net.as_deref(), &model)?;
     let methods = Methods {
         starts: args.methods.starts,
+        twin_image: true,
         seed: args.methods.seed,
         network: network.as_ref(),
         gs: args.methods.gs,

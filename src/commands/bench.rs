@@ -5,6 +5,7 @@ use std::hint::black_box;
 use std::time::Instant;
 
 use clap::Args;
+use lantern_loop::Latency;
 use lantern_model::Injection;
 
 use crate::cli_error::CliError;
@@ -62,31 +63,25 @@ fn median_us(samples: usize, mut f: impl FnMut()) -> f64 {
 }
 
 /// Per-frame latency of a reconstructor, as the loop's real-time path sees it.
-struct Latency {
+struct FrameLatency {
     name: &'static str,
-    median_us: f64,
-    p95_us: f64,
-    max_us: f64,
+    latency: Latency,
 }
 
 /// Each of the frames (`n` ports each) reconstructed alone by `f`, `rounds` times over, each
 /// call timed on its own.
-fn frame_latency(name: &'static str, frames: &[f64], n: usize, rounds: usize, f: impl Fn(&[f64])) -> Latency {
-    let mut times: Vec<f64> = (0..rounds.max(1))
+fn frame_latency(name: &'static str, frames: &[f64], n: usize, rounds: usize, f: impl Fn(&[f64])) -> FrameLatency {
+    let times: Vec<f64> = (0..rounds.max(1))
         .flat_map(|_| frames.chunks_exact(n))
         .map(|frame| {
             let t = Instant::now();
             f(black_box(frame));
-            t.elapsed().as_secs_f64() * 1e6
+            t.elapsed().as_secs_f64()
         })
         .collect();
-    times.sort_by(f64::total_cmp);
-    let at = |q: f64| times[((times.len() - 1) as f64 * q).round() as usize];
-    Latency {
+    FrameLatency {
         name,
-        median_us: at(0.5),
-        p95_us: at(0.95),
-        max_us: times[times.len() - 1],
+        latency: Latency::of_seconds(&times).expect("the bench has test frames"),
     }
 }
 
@@ -394,10 +389,9 @@ pub fn run(args: &BenchArgs) -> Result<(), CliError> {
     println!("| reconstructor | median (us) | 95th percentile (us) | max (us) | median / 95th within the frame |");
     println!("|---|---|---|---|---|");
     let fits = |us: f64| if us <= 1250.0 { "yes" } else { "no" };
-    for l in latencies {
+    for FrameLatency { name, latency: l } in latencies {
         println!(
-            "| {} | {:.1} | {:.1} | {:.1} | {} / {} |",
-            l.name,
+            "| {name} | {:.1} | {:.1} | {:.1} | {} / {} |",
             l.median_us,
             l.p95_us,
             l.max_us,

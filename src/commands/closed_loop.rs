@@ -13,7 +13,7 @@ use lantern_loop::pupil::Pupil;
 use lantern_loop::pyramid::ModulatedPyramid;
 use lantern_loop::pyramid_calibration::PyramidReconstructor;
 use lantern_loop::turbulence::InfinitePhaseScreen;
-use lantern_loop::{AoSystem, Configuration, LoopRun, Scenario, StageTimes, eventual_strehl};
+use lantern_loop::{AoSystem, Configuration, Latency, LoopRun, Scenario, StageTimes, eventual_strehl};
 use lantern_model::model_file::load_model;
 use lantern_model::{Injection, LanternModel, PortFlux, Reconstructor};
 use rayon::prelude::*;
@@ -127,6 +127,19 @@ impl LoopStudy {
             .find(|r| r.config == config && r.d_over_r0 == d_over_r0)?
             .run;
         guard_note(run)
+    }
+
+    /// The real-time path's latency of `config` over every frame from `lantern_start_frame` of
+    /// all its runs (a pyramid-alone run that serves several photon levels counts once for each,
+    /// which leaves its order statistics as they are).
+    pub fn realtime(&self, config: &str) -> Option<Latency> {
+        let times: Vec<f64> = self
+            .runs
+            .iter()
+            .filter(|r| r.config == config)
+            .flat_map(|r| r.run.realtime_s.iter().copied())
+            .collect();
+        Latency::of_seconds(&times)
     }
 
     /// Mean time per frame and stage over every run, in milliseconds.
@@ -248,8 +261,11 @@ pub fn study(
                 .into(),
         ));
     }
+    // The loop's gradient solve is local, from its warm start near the closed-loop residual: no
+    // extra starts and no twin image, which doubles its latency (docs/closed-loop.md).
     let methods = Methods {
         starts: 0,
+        twin_image: false,
         seed: seeds[0],
         network,
         gs: GsArgs::default(),
@@ -362,6 +378,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
                 "lantern_tripped_at": r.run.lantern_tripped_at,
                 "guard_frames": r.run.guard_frames,
                 "guards": guard_note(&r.run),
+                "realtime_us": Latency::of_seconds(&r.run.realtime_s),
             })
         })
         .collect();
@@ -376,6 +393,10 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
             "turbulence": ms.turbulence, "dm": ms.dm, "pyramid": ms.pyramid, "lantern": ms.lantern,
             "reconstruction": ms.reconstruction, "strehl": ms.strehl, "total": ms.total(),
         },
+        "realtime_us": configs
+            .iter()
+            .map(|c| (c.clone(), json!(study.realtime(c))))
+            .collect::<serde_json::Map<_, _>>(),
         "pyramid_calibration_s": study.calibration_s,
         "pyramid_signals": study.signals,
         "scenario": scenario,
@@ -566,6 +587,18 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
         ms.strehl,
         study.calibration_s
     );
+    println!(
+        "real-time path a frame from frame {} (both reconstructions, guards, filters, integrator; the runs share the cores):",
+        scenario.control.lantern_start_frame
+    );
+    for c in &args.configs {
+        if let Some(l) = study.realtime(c) {
+            println!(
+                "  {c}: median {:.0} us, 95th percentile {:.0} us, max {:.0} us",
+                l.median_us, l.p95_us, l.max_us
+            );
+        }
+    }
     let matrix = super::loop_matrix::summary(&super::loop_matrix::cells(&study));
     println!(
         "matrix ({} seeds x {} photon levels): {} of {} multi-WFS runs end more than {} below the pyramid alone \

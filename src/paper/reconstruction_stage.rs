@@ -72,6 +72,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         );
         let methods = Methods {
             starts: GradientSettings::default().extra_starts,
+            twin_image: true,
             seed: ctx.seed,
             network: Some(&trained.network),
             gs: GsArgs::default(),
