@@ -4,11 +4,16 @@
 
 use std::path::{Path, PathBuf};
 
+use lantern_calib::NeuralReconstructor;
 use lantern_calib::fits::read_fits;
+use lantern_calib::network_training::initial_network;
 use lantern_calib::photometry::Frames;
 use lantern_design::{DesignConfig, LanternDesign};
 use lantern_loop::Scenario;
+use lantern_model::Reconstructor;
+use lantern_model::array_io::NpzOut;
 use lantern_model::array_io::{read_npy, write_npy};
+use lantern_model::bpm_basis::load_basis;
 use lantern_model::lantern_geometry::LanternGeometry;
 use lantern_model::model_file::{load_model, save_model};
 use lantern_model::{C64, LanternModel};
@@ -99,6 +104,31 @@ fn valid_npz(dir: &Path) -> Vec<u8> {
     std::fs::read(path).unwrap()
 }
 
+/// A valid network `.npz`: 3 ports, a hidden layer of 4, 2 modes.
+fn valid_network(dir: &Path) -> Vec<u8> {
+    let path = dir.join("valid-net.npz");
+    initial_network(&[3, 4, 2], 1).unwrap().save(&path).unwrap();
+    std::fs::read(path).unwrap()
+}
+
+/// A valid basis `.npz` as `lantern bpm` writes it: 2 fields on a 4 x 4 grid of 1 um pixels.
+fn valid_basis(dir: &Path) -> Vec<u8> {
+    let path = dir.join("valid-basis.npz");
+    let fields: Vec<C64> = (0..32)
+        .map(|i| C64::new((i as f64 * 0.3).cos(), (i as f64 * 0.7).sin()))
+        .collect();
+    let centres = [-1.5, -0.5, 0.5, 1.5];
+    let mut out = NpzOut::create(&path).unwrap();
+    out.add("fields", &[2, 4, 4], &fields).unwrap();
+    out.add("x_um", &[4], &centres).unwrap();
+    out.add("y_um", &[4], &centres).unwrap();
+    out.add("power_along_z", &[2, 3], &[1.0, 0.99, 0.98, 1.0, 0.99, 0.97])
+        .unwrap();
+    out.add("z_um", &[3], &[100.0, 50.0, 0.0]).unwrap();
+    out.finish().unwrap();
+    std::fs::read(path).unwrap()
+}
+
 /// A valid FITS cube [2, 3, 4] of float64, its data not padded to a block (the reader does not ask
 /// for the padding, so every cut of the file removes data it needs).
 fn valid_fits() -> Vec<u8> {
@@ -144,6 +174,38 @@ proptest! {
             Ok(model) => {
                 prop_assert!(!damage.truncates());
                 prop_assert_eq!(model.pupil_amplitude().len(), model.pupil_pixels().pow(2));
+            }
+            Err(e) => prop_assert!(e.to_string().contains("damaged.npz"), "{}", e),
+        }
+    }
+
+    #[test]
+    fn damaged_network_npz_is_refused_or_consistent(damage in damage()) {
+        let dir = scratch("network");
+        let path = dir.join("damaged.npz");
+        write_damaged(&path, &valid_network(&dir), &damage);
+        match NeuralReconstructor::load(&path) {
+            Ok(network) => {
+                prop_assert!(!damage.truncates());
+                // What it accepts reads a frame of its own width into its own modes.
+                let frame = vec![0.1; network.n_ports()];
+                if let Ok(c) = network.reconstruct(&frame) {
+                    prop_assert_eq!(c.len(), network.n_modes());
+                }
+            }
+            Err(e) => prop_assert!(e.to_string().contains("damaged.npz"), "{}", e),
+        }
+    }
+
+    #[test]
+    fn damaged_basis_npz_is_refused_or_consistent(damage in damage()) {
+        let dir = scratch("basis");
+        let path = dir.join("damaged.npz");
+        write_damaged(&path, &valid_basis(&dir), &damage);
+        match load_basis(&path) {
+            Ok(basis) => {
+                prop_assert!(!damage.truncates());
+                prop_assert_eq!(basis.fields.len(), basis.labels.len() * basis.grid.len());
             }
             Err(e) => prop_assert!(e.to_string().contains("damaged.npz"), "{}", e),
         }

@@ -1,11 +1,12 @@
-"""The issue-6 anchor, remeasured: hcipy 0.7.1, the paper's system (120-pixel pupil, 300 Zernike
-modes, pyramid modulated at 5 lambda/D in 12 steps, pupils 1.5 D apart), pyramid alone, one
-thread, frozen-flow turbulence at D/r0 = 8 and the paper's integrator. Prints the median per-frame
-stage times over the frames and the interaction-matrix time.
+"""The closed loop's hcipy timing anchor, remeasured on the machine at hand: hcipy 0.7.1, the
+system of examples/scao-120px-300modes.toml (120-pixel pupil, 300 Zernike modes, pyramid
+modulated at 5 lambda/D in 12 steps, pupils 1.5 D apart), pyramid alone, one thread, frozen-flow
+turbulence at D/r0 = 8 and the paper's integrator. Prints the median per-frame stage times over
+the frames and the interaction-matrix time.
 
 Usage: python tools/hcipy_loop_anchor.py [FRAMES (40)] [fast]; `fast` selects hcipy's fast
-modulation method, which the issue's anchor used (python3 -m venv v && v/bin/pip install
-hcipy==0.7.1 first)."""
+modulation method, which docs/performance.md's anchor uses (python3 -m venv v && v/bin/pip
+install hcipy==0.7.1 first)."""
 import os
 for v in ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"]:
     os.environ[v] = "1"

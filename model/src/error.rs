@@ -65,8 +65,8 @@ pub enum ModelError {
 pub type Result<T> = std::result::Result<T, ModelError>;
 
 impl ModelError {
-    /// A shape error raised by a constructor, told where its arrays came from (a file read into
-    /// it); any other error unchanged.
+    /// A shape or finiteness error raised by a constructor, told where its arrays came from (a
+    /// file read into it); any other error unchanged.
     pub fn with_origin(self, origin: &str) -> Self {
         match self {
             ModelError::Shape {
@@ -76,6 +76,11 @@ impl ModelError {
                 array,
                 found,
                 expected,
+            },
+            ModelError::NonFinite { array, index, .. } => ModelError::NonFinite {
+                origin: origin.into(),
+                array,
+                index,
             },
             other => other,
         }
