@@ -62,6 +62,8 @@ fn config() -> ProptestConfig {
     ProptestConfig {
         cases: 1000,
         failure_persistence: None,
+        // The same cases on every run (a new seed finds new damage: change it to search more).
+        rng_seed: proptest::test_runner::RngSeed::Fixed(1),
         ..ProptestConfig::default()
     }
 }

@@ -63,39 +63,67 @@ fn gradient_retrieval_recovers_random_aberrations_to_1e8() {
 }
 
 /// Ports that no coefficients explain (a 2 % pattern the modes cannot make, as a residual's halo
-/// or noise leaves): the solver stops at the minimum by its relative test, where the run to the
-/// end (the test off, until the steps stall) ends.
+/// or noise leaves), read absolute and flux-matched: the solver stops at the minimum by its
+/// relative test, in fewer iterations than the run to the end (the test off, until the steps
+/// stall), and where that run ends.
 #[test]
 fn gradient_retrieval_stops_at_a_minimum_that_does_not_fit_the_ports() {
+    use lantern_model::PortFlux;
+    use lantern_model::gradient_retrieval::Stop;
     let model = paper_model();
-    let linear = LinearReconstructor::calibrate(&model, 0.01, Regularisation::Cutoff { fraction: 1e-3 }).unwrap();
-    let settings = |relative_tolerance| GradientSettings {
-        extra_starts: 0,
-        relative_tolerance,
-        ..GradientSettings::default()
-    };
-    let early = GradientRetrieval::new(&model, settings(1e-10), Some(&linear));
-    let to_the_end = GradientRetrieval::new(&model, settings(0.0), Some(&linear));
-    let mut rng = StdRng::seed_from_u64(5);
-    let weights = vec![1.0; 19];
-    for k in 0..8 {
-        let c = draw(&mut rng, 9, 0.5);
-        let y: Vec<f64> = model
-            .intensities(&c)
-            .iter()
-            .enumerate()
-            .map(|(i, v)| v * (1.0 + 0.02 * ((i * 7 + k) as f64).sin()))
-            .collect();
-        let start = linear.reconstruct(&y).unwrap();
-        let (a, chi_a) = early.solve_from(&start, &y, &weights);
-        let (b, chi_b) = to_the_end.solve_from(&start, &y, &weights);
-        assert!(chi_b > 1e-10, "the ports must not be explained: {chi_b:e}");
-        let gap = norm(&a.iter().zip(&b).map(|(p, q)| p - q).collect::<Vec<_>>());
-        assert!(gap < 1e-6, "frame {k}: {gap:e} rad from the run to the end");
-        assert!(
-            (chi_a - chi_b).abs() <= 1e-9 * chi_b,
-            "frame {k}: misfit {chi_a:e} against {chi_b:e}"
-        );
+    for flux in [PortFlux::Absolute, PortFlux::Matched] {
+        let linear =
+            LinearReconstructor::calibrate_reading(&model, 0.01, Regularisation::Cutoff { fraction: 1e-3 }, flux)
+                .unwrap();
+        let settings = |relative_tolerance| GradientSettings {
+            extra_starts: 0,
+            relative_tolerance,
+            flux,
+            ..GradientSettings::default()
+        };
+        let early = GradientRetrieval::new(&model, settings(1e-10), Some(&linear));
+        let to_the_end = GradientRetrieval::new(&model, settings(0.0), Some(&linear));
+        let mut rng = StdRng::seed_from_u64(5);
+        let weights = vec![1.0; 19];
+        for k in 0..8 {
+            let c = draw(&mut rng, 9, 0.5);
+            let y: Vec<f64> = model
+                .intensities(&c)
+                .iter()
+                .enumerate()
+                .map(|(i, v)| v * (1.0 + 0.02 * ((i * 7 + k) as f64).sin()))
+                .collect();
+            let start = linear.reconstruct(&y).unwrap();
+            let a = early.solve_reported(&start, &y, &weights);
+            let b = to_the_end.solve_reported(&start, &y, &weights);
+            assert!(
+                b.misfit > 1e-10,
+                "{flux:?}: the ports must not be explained: {:e}",
+                b.misfit
+            );
+            assert_eq!(a.stop, Stop::Converged, "{flux:?} frame {k}");
+            assert_ne!(b.stop, Stop::Converged, "{flux:?} frame {k}");
+            assert!(
+                a.iterations < b.iterations,
+                "{flux:?} frame {k}: {} against {}",
+                a.iterations,
+                b.iterations
+            );
+            let gap = norm(
+                &a.coefficients
+                    .iter()
+                    .zip(&b.coefficients)
+                    .map(|(p, q)| p - q)
+                    .collect::<Vec<_>>(),
+            );
+            assert!(gap < 1e-6, "{flux:?} frame {k}: {gap:e} rad from the run to the end");
+            assert!(
+                (a.misfit - b.misfit).abs() <= 1e-9 * b.misfit,
+                "{flux:?} frame {k}: misfit {:e} against {:e}",
+                a.misfit,
+                b.misfit
+            );
+        }
     }
 }
 

@@ -254,7 +254,7 @@ impl Reconstructor for TippedReading<'_> {
 /// The range guard alone (the misfit and flux guards off): a reading 2 rad off in tip disagrees
 /// with the pyramid by 2/3 rad RMS over the 9 sensed modes, beyond the 0.6 rad range, so every
 /// frame of the lantern loop sets it aside and the loop is the pyramid's; without the guard the
-/// tip is written onto the DM.
+/// tip is written onto the DM; a reading 0.5 rad off passes on every frame.
 #[test]
 fn the_range_guard_sets_aside_a_reading_far_from_the_pyramids() {
     let system = system();
@@ -290,6 +290,14 @@ fn the_range_guard_sets_aside_a_reading_far_from_the_pyramids() {
     assert_eq!(blind.guard_frames, lantern_loop::GuardFrames::default());
     let c = lantern_loop::eventual_strehl(&blind.strehl);
     assert!(c < b - 0.05, "the tipped reading should cost the loop: {c} against {b}");
+    // Within its range the guard passes a reading: 0.5 rad of tip is 0.17 rad RMS.
+    let within = TippedReading {
+        inner: &linear,
+        tip_rad: 0.5,
+    };
+    let passed = run(Configuration::Multi(&within), &guarded);
+    assert_eq!(passed.guard_frames.range, 0);
+    assert_eq!(passed.lantern_frames, 50);
 }
 
 /// Light that the residual's high orders scatter beyond the lantern's guided modes lowers every

@@ -703,7 +703,7 @@ pub fn load_basis(path: &Path) -> Result<InputBasis> {
         y0: ys.data[0],
     };
     let labels = (0..n).map(|p| format!("port {p}")).collect();
-    InputBasis::new(grid, fields.data, labels)
+    InputBasis::new(grid, fields.data, labels).map_err(|e| e.with_origin(&origin))
 }
 
 /// Default cache folder: `$LANTERN_CACHE_DIR`, else `$HOME/.cache/lantern`.

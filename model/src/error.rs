@@ -65,8 +65,9 @@ pub enum ModelError {
 pub type Result<T> = std::result::Result<T, ModelError>;
 
 impl ModelError {
-    /// A shape or finiteness error raised by a constructor, told where its arrays came from (a
-    /// file read into it); any other error unchanged.
+    /// An error raised by a constructor, told where its arrays came from (a file read into it):
+    /// a shape or finiteness error gets the origin as its own, any other error the origin before
+    /// its message (unless the message names it already).
     pub fn with_origin(self, origin: &str) -> Self {
         match self {
             ModelError::Shape {
@@ -82,7 +83,14 @@ impl ModelError {
                 array,
                 index,
             },
-            other => other,
+            other => {
+                let message = other.to_string();
+                if message.contains(origin) {
+                    other
+                } else {
+                    ModelError::Physics(format!("{origin}: {message}"))
+                }
+            }
         }
     }
 }

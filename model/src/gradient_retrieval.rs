@@ -10,7 +10,7 @@
 //! With [`PortFlux::Matched`] the model is compared at the measured total flux
 //! ([`crate::port_flux`]): the misfit of the ports' shape, blind to a drop of every port alike.
 
-use faer::linalg::solvers::Solve;
+use faer::linalg::solvers::Solve as _;
 use faer::{Mat, Side};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
@@ -37,7 +37,10 @@ pub struct GradientSettings {
     pub tolerance: f64,
     /// Stop at a minimum that does not fit the ports exactly (the modes cannot describe the
     /// field, or noise): when the Gauss-Newton model of the misfit promises less than this
-    /// fraction of it (MINPACK's relative reduction test, on the undamped step).
+    /// fraction of it, `g^T N^-1 g / 2 <= relative_tolerance x misfit` (scale-free; in effect
+    /// the residual orthogonal to the Jacobian's columns, as MINPACK's `gtol`). The promise is
+    /// the Gauss-Newton model's: where the residual is large its curvature term, which `N`
+    /// leaves out, can make the true remaining decrease larger.
     pub relative_tolerance: f64,
     /// Also solve from the twin image of each local solution that does not explain the ports
     /// exactly (a global search; a local solve in a closed loop, near its warm start, skips it).
@@ -101,6 +104,31 @@ pub fn twin_signs(model: &LanternModel) -> Vec<f64> {
         .collect()
 }
 
+/// Why a Levenberg-Marquardt solve stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    /// The misfit fell below `tolerance`: the model explains the ports.
+    Explained,
+    /// The Gauss-Newton model promised less than `relative_tolerance` of the misfit: a minimum
+    /// that does not explain the ports.
+    Converged,
+    /// No damped step lowered the misfit (or the step fell below 1e-15 rad).
+    Stalled,
+    /// `max_iterations` ran out.
+    MaxIterations,
+}
+
+/// A solve from one start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Solve {
+    pub coefficients: Vec<f64>,
+    /// `sum_n w_n (I_n(c) - y_n)^2 / 2`.
+    pub misfit: f64,
+    /// Gauss-Newton systems solved (each one Jacobian, and one intensities evaluation a trial).
+    pub iterations: usize,
+    pub stop: Stop,
+}
+
 /// The misfit reduction `g^T N^-1 g / 2` that the Gauss-Newton model with normal matrix `N`
 /// promises from a point of gradient `g`; infinite where `N` has no Cholesky factor (no
 /// promise can be read, so the solver goes on).
@@ -153,6 +181,12 @@ impl<'a> GradientRetrieval<'a> {
 
     /// Levenberg-Marquardt from `start`: the final coefficients and misfit.
     pub fn solve_from(&self, start: &[f64], measured: &[f64], weights: &[f64]) -> (Vec<f64>, f64) {
+        let solve = self.solve_reported(start, measured, weights);
+        (solve.coefficients, solve.misfit)
+    }
+
+    /// Levenberg-Marquardt from `start`, with its iterations and why it stopped.
+    pub fn solve_reported(&self, start: &[f64], measured: &[f64], weights: &[f64]) -> Solve {
         let model = self.model;
         let (n, m) = (model.n_ports(), model.n_modes());
         let mut ws = model.workspace();
@@ -175,8 +209,11 @@ impl<'a> GradientRetrieval<'a> {
         let mut mu = 1e-3;
         let mut trial = vec![0.0; m];
         let mut y_trial = vec![0.0; n];
+        let mut stop = Stop::MaxIterations;
+        let mut iterations = 0;
         for _ in 0..self.settings.max_iterations {
             if chi < self.settings.tolerance {
+                stop = Stop::Explained;
                 break;
             }
             let gradient: Vec<f64> = (0..m)
@@ -186,8 +223,10 @@ impl<'a> GradientRetrieval<'a> {
                 (0..n).map(|i| weights[i] * j[i * m + a] * j[i * m + b]).sum()
             });
             if gauss_newton_gain(&normal, &gradient) <= self.settings.relative_tolerance * chi {
+                stop = Stop::Converged;
                 break;
             }
+            iterations += 1;
             let mut improved = false;
             for _ in 0..30 {
                 let damped = Mat::<f64>::from_fn(m, m, |a, b| {
@@ -218,12 +257,21 @@ impl<'a> GradientRetrieval<'a> {
                 mu *= 4.0;
             }
             if !improved {
+                stop = Stop::Stalled;
                 break;
             }
             // `ws` holds the accepted trial's forward pass.
             jacobian_here(&mut y, &mut j, &ws);
         }
-        (c, chi)
+        if stop == Stop::MaxIterations && chi < self.settings.tolerance {
+            stop = Stop::Explained;
+        }
+        Solve {
+            coefficients: c,
+            misfit: chi,
+            iterations,
+            stop,
+        }
     }
 }
 

@@ -51,6 +51,8 @@ pub struct Workspace {
     sin: Vec<f64>,
     /// Port (or basis) amplitudes.
     amplitudes: Vec<C64>,
+    /// Whether the buffers hold a forward pass to the ports ([`LanternModel::port_amplitudes_with`]).
+    evaluated: bool,
 }
 
 fn shape_error(array: &str, found: Vec<usize>, expected: String) -> ModelError {
@@ -368,6 +370,7 @@ impl LanternModel {
             cos: vec![0.0; k],
             sin: vec![0.0; k],
             amplitudes: vec![C64::default(); self.n_ports],
+            evaluated: false,
         }
     }
 
@@ -411,6 +414,7 @@ impl LanternModel {
     pub fn port_amplitudes_with<'w>(&self, coefficients: &[f64], ws: &'w mut Workspace) -> &'w [C64] {
         self.phasor(coefficients, ws);
         self.ports.apply(&ws.cos, &ws.sin, &mut ws.amplitudes);
+        ws.evaluated = true;
         &ws.amplitudes
     }
 
@@ -464,6 +468,10 @@ impl LanternModel {
     /// forward pass: an iterative solver that accepts a trial point it has just evaluated gets
     /// its Jacobian for the cost of the Jacobian alone.
     pub fn jacobian_at_workspace(&self, ws: &Workspace, intensities: &mut [f64], jacobian: &mut [f64]) {
+        debug_assert!(
+            ws.evaluated,
+            "jacobian_at_workspace needs a forward pass in the workspace"
+        );
         for (y, v) in intensities.iter_mut().zip(&ws.amplitudes) {
             *y = v.norm_sqr();
         }
