@@ -291,7 +291,7 @@ fn paper_model(basis: InputBasis) -> LanternModel {
 /// The paper's lantern in the transverse grid and the absorbing layers: the default basis against
 /// the same with the pitch halved everywhere (1024 pixels), and with the PML doubled (16 cells),
 /// each within the 1e-3 (median) that the dz convergence meets. The grid is not there yet: this
-/// test fails on the pitch (docs/validation.md). About three hours on two cores (`cargo test --release -p lantern-model --test bpm_basis paper_lantern_basis_converges_in_dx -- --ignored --nocapture`).
+/// test fails on the pitch (docs/validation.md). About 22 minutes on two cores (`cargo test --release -p lantern-model --test bpm_basis paper_lantern_basis_converges_in_dx -- --ignored --nocapture`).
 #[test]
 #[ignore]
 fn paper_lantern_basis_converges_in_dx_and_pml() {
