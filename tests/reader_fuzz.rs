@@ -80,6 +80,35 @@ fn write_damaged(at: &Path, valid: &[u8], damage: &Damage) {
     std::fs::write(at, damage.apply(valid)).unwrap();
 }
 
+/// The valid file that `valid` writes in the scratch folder `folder`, damaged and written there as
+/// `file`; its path.
+fn damaged(folder: &str, file: &str, valid: impl FnOnce(&Path) -> Vec<u8>, damage: &Damage) -> PathBuf {
+    let dir = scratch(folder);
+    let path = dir.join(file);
+    write_damaged(&path, &valid(&dir), damage);
+    path
+}
+
+/// A reader's verdict on a damaged file: an error that names `file`, or (never for a truncated
+/// file) a value that `consistent` accepts.
+fn refused_or_consistent<T, E: std::fmt::Display>(
+    read: Result<T, E>,
+    damage: &Damage,
+    file: &str,
+    consistent: impl FnOnce(T) -> Result<(), TestCaseError>,
+) -> Result<(), TestCaseError> {
+    match read {
+        Ok(value) => {
+            prop_assert!(!damage.truncates());
+            consistent(value)
+        }
+        Err(e) => {
+            prop_assert!(e.to_string().contains(file), "{}", e);
+            Ok(())
+        }
+    }
+}
+
 fn example(name: &str) -> String {
     std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("examples").join(name)).unwrap()
 }
@@ -155,78 +184,53 @@ proptest! {
 
     #[test]
     fn damaged_npy_is_refused_or_consistent(damage in damage()) {
-        let dir = scratch("npy");
-        let path = dir.join("damaged.npy");
-        write_damaged(&path, &valid_npy(&dir), &damage);
-        match read_npy::<f64>(&path, "frames") {
-            Ok(a) => {
-                prop_assert!(!damage.truncates());
-                prop_assert_eq!(a.shape.iter().product::<usize>(), a.data.len());
-            }
-            Err(e) => prop_assert!(e.to_string().contains("damaged.npy"), "{}", e),
-        }
+        let path = damaged("npy", "damaged.npy", valid_npy, &damage);
+        refused_or_consistent(read_npy::<f64>(&path, "frames"), &damage, "damaged.npy", |a| {
+            prop_assert_eq!(a.shape.iter().product::<usize>(), a.data.len());
+            Ok(())
+        })?;
     }
 
     #[test]
     fn damaged_model_npz_is_refused_or_consistent(damage in damage()) {
-        let dir = scratch("npz");
-        let path = dir.join("damaged.npz");
-        write_damaged(&path, &valid_npz(&dir), &damage);
-        match load_model(&path) {
-            Ok(model) => {
-                prop_assert!(!damage.truncates());
-                prop_assert_eq!(model.pupil_amplitude().len(), model.pupil_pixels().pow(2));
-            }
-            Err(e) => prop_assert!(e.to_string().contains("damaged.npz"), "{}", e),
-        }
+        let path = damaged("npz", "damaged.npz", valid_npz, &damage);
+        refused_or_consistent(load_model(&path), &damage, "damaged.npz", |model| {
+            prop_assert_eq!(model.pupil_amplitude().len(), model.pupil_pixels().pow(2));
+            Ok(())
+        })?;
     }
 
     #[test]
     fn damaged_network_npz_is_refused_or_consistent(damage in damage()) {
-        let dir = scratch("network");
-        let path = dir.join("damaged.npz");
-        write_damaged(&path, &valid_network(&dir), &damage);
-        match NeuralReconstructor::load(&path) {
-            Ok(network) => {
-                prop_assert!(!damage.truncates());
-                // What it accepts reads a frame of its own width into its own modes.
-                let frame = vec![0.1; network.n_ports()];
-                if let Ok(c) = network.reconstruct(&frame) {
-                    prop_assert_eq!(c.len(), network.n_modes());
-                }
+        let path = damaged("network", "damaged.npz", valid_network, &damage);
+        refused_or_consistent(NeuralReconstructor::load(&path), &damage, "damaged.npz", |network| {
+            // What it accepts reads a frame of its own width into its own modes.
+            let frame = vec![0.1; network.n_ports()];
+            if let Ok(c) = network.reconstruct(&frame) {
+                prop_assert_eq!(c.len(), network.n_modes());
             }
-            Err(e) => prop_assert!(e.to_string().contains("damaged.npz"), "{}", e),
-        }
+            Ok(())
+        })?;
     }
 
     #[test]
     fn damaged_basis_npz_is_refused_or_consistent(damage in damage()) {
-        let dir = scratch("basis");
-        let path = dir.join("damaged.npz");
-        write_damaged(&path, &valid_basis(&dir), &damage);
-        match load_basis(&path) {
-            Ok(basis) => {
-                prop_assert!(!damage.truncates());
-                prop_assert_eq!(basis.fields.len(), basis.labels.len() * basis.grid.len());
-            }
-            Err(e) => prop_assert!(e.to_string().contains("damaged.npz"), "{}", e),
-        }
+        let path = damaged("basis", "damaged.npz", valid_basis, &damage);
+        refused_or_consistent(load_basis(&path), &damage, "damaged.npz", |basis| {
+            prop_assert_eq!(basis.fields.len(), basis.labels.len() * basis.grid.len());
+            Ok(())
+        })?;
     }
 
     #[test]
     fn damaged_fits_is_refused_or_consistent(damage in damage()) {
-        let dir = scratch("fits");
-        let path = dir.join("damaged.fits");
-        write_damaged(&path, &valid_fits(), &damage);
-        match read_fits(&path) {
-            Ok(image) => {
-                prop_assert!(!damage.truncates());
-                prop_assert_eq!(image.shape.iter().product::<usize>(), image.data.len());
-                // The photometry reader takes what the FITS reader gives, or refuses it.
-                let _ = Frames::new("damaged.fits", &image.shape, image.data);
-            }
-            Err(e) => prop_assert!(e.to_string().contains("damaged.fits"), "{}", e),
-        }
+        let path = damaged("fits", "damaged.fits", |_| valid_fits(), &damage);
+        refused_or_consistent(read_fits(&path), &damage, "damaged.fits", |image| {
+            prop_assert_eq!(image.shape.iter().product::<usize>(), image.data.len());
+            // The photometry reader takes what the FITS reader gives, or refuses it.
+            let _ = Frames::new("damaged.fits", &image.shape, image.data);
+            Ok(())
+        })?;
     }
 
     #[test]

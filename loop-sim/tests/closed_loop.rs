@@ -2,7 +2,7 @@
 //! cannot see, and the loop is deterministic.
 
 use lantern_calib::{LinearReconstructor, Regularisation};
-use lantern_loop::closed_loop::{AoSystem, Configuration, ControlSpec};
+use lantern_loop::closed_loop::{AoSystem, Configuration, ControlSpec, LoopRun};
 use lantern_loop::lantern_wfs::LanternWfs;
 use lantern_loop::modal_dm::ModalDm;
 use lantern_loop::pupil::{Pupil, TelescopeSpec};
@@ -193,6 +193,20 @@ fn photon_noise_on_the_lantern_is_poisson_about_the_noise_free_intensities() {
 /// A reconstructor calibrated on another lantern (another unitary, same shape) reads garbage: the
 /// lantern model at its estimates misses the measured intensities, and the misfit guard (the
 /// default) ignores the lantern on every frame, so the loop is the single-WFS one.
+/// One run of `config` under `control` through the test screen at `d_over_r0`.
+fn run_at(system: &AoSystem, d_over_r0: f64, config: Configuration, control: &ControlSpec) -> LoopRun {
+    system.run(screen(system, d_over_r0), config, control, &|| ()).unwrap()
+}
+
+/// A guarded run that set the lantern aside on every frame ends where the pyramid alone does.
+fn assert_is_the_pyramid_alone(guarded: &LoopRun, single: &LoopRun) {
+    let (a, b) = (
+        lantern_loop::eventual_strehl(&guarded.strehl),
+        lantern_loop::eventual_strehl(&single.strehl),
+    );
+    assert!((a - b).abs() < 1e-9, "guarded {a} vs single {b}");
+}
+
 #[test]
 fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
     let system = system();
@@ -207,7 +221,7 @@ fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
         lantern_flux_drop_max: f64::INFINITY,
         ..guarded
     };
-    let run = |config, control: &ControlSpec| system.run(screen(&system, 2.0), config, control, &|| ()).unwrap();
+    let run = |config, control: &ControlSpec| run_at(&system, 2.0, config, control);
     let single = run(Configuration::Single, &guarded);
     let blind = run(Configuration::Multi(&wrong), &unguarded);
     assert_eq!(blind.lantern_frames, 50);
@@ -221,11 +235,7 @@ fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
     // The guard says so: it set the lantern aside on each of the 50 frames of the lantern loop.
     assert_eq!(safe.guard_frames.misfit, 50);
     assert_eq!(blind.guard_frames, lantern_loop::GuardFrames::default());
-    let (a, b) = (
-        lantern_loop::eventual_strehl(&safe.strehl),
-        lantern_loop::eventual_strehl(&single.strehl),
-    );
-    assert!((a - b).abs() < 1e-9, "guarded {a} vs single {b}");
+    assert_is_the_pyramid_alone(&safe, &single);
 }
 
 /// A reconstructor that reads `tip_rad` too much tip (Noll 2) on every frame.
@@ -274,21 +284,20 @@ fn the_range_guard_sets_aside_a_reading_far_from_the_pyramids() {
         lantern_range_rad: f64::INFINITY,
         ..guarded
     };
-    let run = |config, control: &ControlSpec| system.run(screen(&system, 2.0), config, control, &|| ()).unwrap();
+    let run = |config, control: &ControlSpec| run_at(&system, 2.0, config, control);
     let single = run(Configuration::Single, &guarded);
     let safe = run(Configuration::Multi(&tipped), &guarded);
     assert_eq!(safe.lantern_frames, 0);
     assert_eq!(safe.guard_frames.range, 50);
     assert_eq!(safe.guard_frames.misfit + safe.guard_frames.flux, 0);
-    let (a, b) = (
-        lantern_loop::eventual_strehl(&safe.strehl),
-        lantern_loop::eventual_strehl(&single.strehl),
-    );
-    assert!((a - b).abs() < 1e-9, "guarded {a} vs single {b}");
+    assert_is_the_pyramid_alone(&safe, &single);
     let blind = run(Configuration::Multi(&tipped), &unguarded);
     assert_eq!(blind.lantern_frames, 50);
     assert_eq!(blind.guard_frames, lantern_loop::GuardFrames::default());
-    let c = lantern_loop::eventual_strehl(&blind.strehl);
+    let (c, b) = (
+        lantern_loop::eventual_strehl(&blind.strehl),
+        lantern_loop::eventual_strehl(&single.strehl),
+    );
     assert!(c < b - 0.05, "the tipped reading should cost the loop: {c} against {b}");
     // Within its range the guard passes a reading: 0.5 rad of tip is 0.17 rad RMS.
     let within = TippedReading {
@@ -420,8 +429,8 @@ fn the_flux_guard_stops_a_lantern_that_lowers_its_coupled_flux() {
         lantern_flux_drop_max: f64::INFINITY,
         ..guarded
     };
-    let run = |config, control: &ControlSpec| system.run(screen(&system, 12.0), config, control, &|| ()).unwrap();
-    let eventual = |r: &lantern_loop::closed_loop::LoopRun| lantern_loop::eventual_strehl(&r.strehl);
+    let run = |config, control: &ControlSpec| run_at(&system, 12.0, config, control);
+    let eventual = |r: &LoopRun| lantern_loop::eventual_strehl(&r.strehl);
     let single = run(Configuration::Single, &guarded);
     let free = run(Configuration::Multi(&linear), &unguarded);
     let stopped = run(Configuration::Multi(&linear), &guarded);

@@ -129,20 +129,25 @@ pub struct Solve {
     pub stop: Stop,
 }
 
-/// The misfit reduction `g^T N^-1 g / 2` that the Gauss-Newton model with normal matrix `N`
-/// promises from a point of gradient `g`; infinite where `N` has no Cholesky factor (no
-/// promise can be read, so the solver goes on).
-fn gauss_newton_gain(normal: &Mat<f64>, gradient: &[f64]) -> f64 {
-    let m = gradient.len();
-    let ridged = Mat::<f64>::from_fn(m, m, |a, b| {
-        normal[(a, b)] + if a == b { 1e-12 * normal[(a, a)].max(1e-12) } else { 0.0 }
+/// `(N + mu diag(N)) x = rhs` by Cholesky, each diagonal element floored at 1e-12 before it is
+/// scaled; `None` where the damped matrix has no factor.
+fn solve_damped(normal: &Mat<f64>, mu: f64, rhs: &[f64]) -> Option<Vec<f64>> {
+    let m = rhs.len();
+    let damped = Mat::<f64>::from_fn(m, m, |a, b| {
+        normal[(a, b)] + if a == b { mu * normal[(a, a)].max(1e-12) } else { 0.0 }
     });
-    let Ok(llt) = ridged.llt(Side::Lower) else {
-        return f64::INFINITY;
-    };
-    let g = Mat::<f64>::from_fn(m, 1, |a, _| gradient[a]);
-    let x = llt.solve(&g);
-    0.5 * (0..m).map(|a| gradient[a] * x[(a, 0)]).sum::<f64>()
+    let llt = damped.llt(Side::Lower).ok()?;
+    let x = llt.solve(&Mat::<f64>::from_fn(m, 1, |a, _| rhs[a]));
+    Some((0..m).map(|a| x[(a, 0)]).collect())
+}
+
+/// The misfit reduction `g^T N^-1 g / 2` that the Gauss-Newton model with normal matrix `N`
+/// promises from a point of gradient `g` (`N` ridged by 1e-12 of its diagonal); infinite where
+/// it has no Cholesky factor (no promise can be read, so the solver goes on).
+fn gauss_newton_gain(normal: &Mat<f64>, gradient: &[f64]) -> f64 {
+    solve_damped(normal, 1e-12, gradient).map_or(f64::INFINITY, |x| {
+        0.5 * gradient.iter().zip(&x).map(|(g, x)| g * x).sum::<f64>()
+    })
 }
 
 impl<'a> GradientRetrieval<'a> {
@@ -227,19 +232,15 @@ impl<'a> GradientRetrieval<'a> {
                 break;
             }
             iterations += 1;
+            let descent: Vec<f64> = gradient.iter().map(|g| -g).collect();
             let mut improved = false;
             for _ in 0..30 {
-                let damped = Mat::<f64>::from_fn(m, m, |a, b| {
-                    normal[(a, b)] + if a == b { mu * normal[(a, a)].max(1e-12) } else { 0.0 }
-                });
-                let Ok(llt) = damped.llt(Side::Lower) else {
+                let Some(delta) = solve_damped(&normal, mu, &descent) else {
                     mu *= 10.0;
                     continue;
                 };
-                let rhs = Mat::<f64>::from_fn(m, 1, |a, _| -gradient[a]);
-                let delta = llt.solve(&rhs);
                 for a in 0..m {
-                    trial[a] = c[a] + delta[(a, 0)];
+                    trial[a] = c[a] + delta[a];
                 }
                 model.intensities_into(&trial, &mut y_trial, &mut ws);
                 if matched {
@@ -247,7 +248,7 @@ impl<'a> GradientRetrieval<'a> {
                 }
                 let chi_trial = misfit(&y_trial);
                 if chi_trial < chi {
-                    let step: f64 = (0..m).map(|a| delta[(a, 0)].powi(2)).sum::<f64>().sqrt();
+                    let step: f64 = delta.iter().map(|d| d * d).sum::<f64>().sqrt();
                     c.copy_from_slice(&trial);
                     chi = chi_trial;
                     mu = (mu / 3.0).max(1e-15);
