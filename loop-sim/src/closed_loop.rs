@@ -25,7 +25,10 @@
 //! biased by a residual the lantern's few modes cannot describe. A third, the
 //! flux guard ([`FluxGuard`]), ignores the lantern for good once the flux it couples falls below
 //! the pyramid's own: it catches a bias that the model explains too well to be seen.
-//! `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`. The reconstructors read the
+//! `lantern_gain` `g` scales the path, `e = p + g (H(p) + L(l) - p)`. The pyramid reads the DM's
+//! correction of the NCPA, a static residual to it, with cross-talk into the modes only it senses;
+//! those modes' error subtracts that reading, refreshed every `pyramid_reference_frames` frames
+//! ([`PyramidReference`]), as a real pyramid is given reference slopes. The reconstructors read the
 //! ports normalised to the model's unaberrated flux ([`LanternWfs::signal`]): without it the
 //! residual's halo, which lowers every port alike, biases every reconstructor, and the guards can
 //! only switch the lantern off. Each reconstructor then compares them with the model scaled alike
@@ -46,6 +49,7 @@ use crate::modal_dm::ModalDm;
 use crate::pupil::Pupil;
 use crate::pyramid::ModulatedPyramid;
 use crate::pyramid_calibration::PyramidReconstructor;
+use crate::pyramid_reference::PyramidReference;
 use crate::science::strehl_on_axis;
 use crate::temporal_filter::{Band, TemporalFilter, filter_alpha};
 use crate::turbulence::InfinitePhaseScreen;
@@ -77,6 +81,9 @@ pub struct ControlSpec {
     /// [`FLUX_WINDOW_FRAMES`] frames, falls this fraction below the pyramid's own before the
     /// lantern loop closed ([`FluxGuard`]; infinite: no such guard).
     pub lantern_flux_drop_max: f64,
+    /// Frames between refreshes of the pyramid's reference for the lantern path's offset
+    /// ([`PyramidReference`]; 0: none, the paper's complementary filters alone).
+    pub pyramid_reference_frames: usize,
 }
 
 impl Default for ControlSpec {
@@ -92,6 +99,7 @@ impl Default for ControlSpec {
             lantern_range_rad: 0.6,
             lantern_misfit_max: 0.25,
             lantern_flux_drop_max: 0.05,
+            pyramid_reference_frames: 10,
         }
     }
 }
@@ -321,6 +329,13 @@ impl AoSystem {
         let mut high = TemporalFilter::new(Band::High, alpha, sensed.len());
         let mut low = TemporalFilter::new(Band::Low, alpha, sensed.len());
         let mut integrator = LeakyIntegrator::new(control.gain, control.leak, k);
+        let reference_frames = match config {
+            Configuration::Multi(_) => control.pyramid_reference_frames,
+            Configuration::Single => 0,
+        };
+        let mut reference = PyramidReference::new(reference_frames, k, pixels);
+        // The lantern path's offset `g (H(p) + L(l) - p)` on the sensed modes.
+        let mut offset = vec![0.0; sensed.len()];
         let dt = 1.0 / control.loop_rate_hz;
         let (mut turbulence, mut mirror) = (vec![0.0; pixels], vec![0.0; pixels]);
         let mut residual = vec![0.0; pixels];
@@ -402,7 +417,20 @@ impl AoSystem {
                     let l = low.step(if trusted { &lantern_sensed } else { &pyramid_sensed });
                     let g = control.lantern_gain;
                     for (i, &j) in sensed.iter().enumerate() {
-                        error[j] += g * (h[i] + l[i] - error[j]);
+                        offset[i] = g * (h[i] + l[i] - pyramid_sensed[i]);
+                        error[j] += offset[i];
+                    }
+                    if reference.advance() {
+                        // A background refresh, timed with the pyramid's optics.
+                        lap(&mut t.reconstruction, &mut clock);
+                        let optics = (&self.pupil, &self.dm, &self.pyramid, &self.pyramid_reconstructor);
+                        reference.refresh(optics, &sensed, &offset);
+                        lap(&mut t.pyramid, &mut clock);
+                    }
+                    if reference.active() {
+                        for (e, c) in error.iter_mut().zip(reference.crosstalk()) {
+                            *e -= c;
+                        }
                     }
                     lap(&mut t.reconstruction, &mut clock);
                 }

@@ -15,6 +15,7 @@ pub mod modal_dm;
 pub mod pupil;
 pub mod pyramid;
 pub mod pyramid_calibration;
+pub mod pyramid_reference;
 pub mod scenario;
 pub mod science;
 pub mod temporal_filter;

@@ -8,6 +8,7 @@ use lantern_loop::modal_dm::ModalDm;
 use lantern_loop::pupil::{Pupil, TelescopeSpec};
 use lantern_loop::pyramid::{ModulatedPyramid, PyramidSpec};
 use lantern_loop::pyramid_calibration::{PyramidCalibrationSpec, PyramidReconstructor};
+use lantern_loop::pyramid_reference::PyramidReference;
 use lantern_loop::scenario::{NcpaSpec, TurbulenceSpec};
 use lantern_loop::turbulence::InfinitePhaseScreen;
 use lantern_model::ideal_lantern::IdealLanternSpec;
@@ -264,7 +265,7 @@ impl Reconstructor for TippedReading<'_> {
 /// The range guard alone (the misfit and flux guards off): a reading 2 rad off in tip disagrees
 /// with the pyramid by 2/3 rad RMS over the 9 sensed modes, beyond the 0.6 rad range, so every
 /// frame of the lantern loop sets it aside and the loop is the pyramid's; without the guard the
-/// tip is written onto the DM; a reading 0.5 rad off passes on every frame.
+/// tip is written onto the DM; a reading 0.3 rad off passes on every frame.
 #[test]
 fn the_range_guard_sets_aside_a_reading_far_from_the_pyramids() {
     let system = system();
@@ -299,10 +300,15 @@ fn the_range_guard_sets_aside_a_reading_far_from_the_pyramids() {
         lantern_loop::eventual_strehl(&single.strehl),
     );
     assert!(c < b - 0.05, "the tipped reading should cost the loop: {c} against {b}");
-    // Within its range the guard passes a reading: 0.5 rad of tip is 0.17 rad RMS.
+    // Within its range the guard passes a reading: 0.3 rad of tip is 0.1 rad RMS, and the DM
+    // holds 0.33 rad of tip at frame 150. A biased reading does not stay in range for long: the
+    // tip the loop writes takes the linear reconstructor beyond its range and the loop runs away
+    // (6.6 rad of tip at frame 600 without the pyramid's reference, 1.3 with it). With 0.5 rad
+    // the DM already holds 1.6 rad of tip at frame 150, with or without the reference, and the
+    // guard catches the disagreement on 2 of those frames with it, none without.
     let within = TippedReading {
         inner: &linear,
-        tip_rad: 0.5,
+        tip_rad: 0.3,
     };
     let passed = run(Configuration::Multi(&within), &guarded);
     assert_eq!(passed.guard_frames.range, 0);
@@ -384,15 +390,16 @@ fn single_normalised_raw(d_over_r0: f64, frames: usize) -> ([f64; 3], usize, Opt
 }
 
 /// At D/r0 = 4 the 30-mode DM leaves a halo that lowers all the lantern's ports: read raw,
-/// the lantern passes the guards on half its frames or more (234 of 400), yet writes the flux
-/// drop onto the DM as low-order aberration and loses to the pyramid alone; normalised, it
-/// corrects the NCPA.
+/// the lantern passes the guards on half its frames or more, yet writes the flux drop onto the DM
+/// as low-order aberration and loses to the pyramid alone (0.794 against 0.804; 0.703 without the
+/// pyramid's reference, which keeps the integrator from writing the pyramid's cross-talk of that
+/// aberration onto the DM's other modes as well); normalised, it corrects the NCPA.
 #[test]
 fn the_normalised_lantern_corrects_the_ncpa_where_the_raw_one_loses_to_the_pyramid() {
     let ([single, normalised, raw], raw_trusted, tripped) = single_normalised_raw(4.0, 500);
     assert_eq!(tripped, None);
     assert!(raw_trusted > 150, "the raw lantern was trusted on {raw_trusted} frames");
-    assert!(raw < single - 0.05, "raw {raw} vs single {single}");
+    assert!(raw < single - 0.005, "raw {raw} vs single {single}");
     assert!(normalised > single + 0.02, "normalised {normalised} vs single {single}");
 }
 
@@ -403,10 +410,20 @@ fn the_normalised_lantern_corrects_the_ncpa_where_the_raw_one_loses_to_the_pyram
 #[test]
 #[ignore]
 fn low_order_dm_halo_table() {
+    let system = system();
+    let linear = linear_of(system.lantern.model());
+    let no_flux_guard = ControlSpec {
+        frames: 500,
+        lantern_flux_drop_max: f64::INFINITY,
+        ..ControlSpec::default()
+    };
     for d_over_r0 in [4.0, 6.0, 8.0, 12.0, 16.0] {
         let ([single, normalised, raw], raw_trusted, tripped) = single_normalised_raw(d_over_r0, 500);
+        let unguarded = run_at(&system, d_over_r0, Configuration::Multi(&linear), &no_flux_guard);
+        let unguarded = lantern_loop::eventual_strehl(&unguarded.strehl);
         eprintln!(
-            "D/r0 = {d_over_r0}: single {single:.3}, normalised {normalised:.3} (flux guard tripped at {tripped:?}), raw {raw:.3} (trusted on {raw_trusted} frames)"
+            "D/r0 = {d_over_r0}: single {single:.3}, normalised {normalised:.3} (flux guard tripped at {tripped:?}; \
+             {unguarded:.3} without it), raw {raw:.3} (trusted on {raw_trusted} frames)"
         );
         if d_over_r0 == 4.0 {
             assert!(normalised > single && normalised > raw);
@@ -727,4 +744,106 @@ fn the_truth_lantern_makes_the_ports_the_model_reads() {
     let other_truth = run(&with_truth(&other));
     assert_eq!(other_truth.lantern_frames, 0, "{:?}", other_truth.guard_frames);
     assert_eq!(other_truth.guard_frames.misfit, 50);
+}
+
+/// The paper's system (60-pixel pupil, aperture supersampled 6 times, the 400-mode DM, the
+/// pyramid with 30 camera pixels across each pupil image) behind the ideal lantern.
+fn paper_system() -> AoSystem {
+    let pupil = Pupil::new(TelescopeSpec::default()).unwrap();
+    let dm = ModalDm::new(&pupil, 400).unwrap();
+    let pyramid = ModulatedPyramid::new(&pupil, PyramidSpec::default()).unwrap();
+    let reconstructor =
+        PyramidReconstructor::calibrate(&pupil, &dm, &pyramid, PyramidCalibrationSpec::default(), &|| ()).unwrap();
+    let lantern = LanternWfs::new(ideal_lantern(60), &pupil, &dm).unwrap();
+    let ncpa = NcpaSpec::default().phase(&pupil).unwrap();
+    AoSystem::new(pupil, dm, pyramid, reconstructor, lantern, ncpa).unwrap()
+}
+
+/// On the paper's system the pyramid reads the DM's correction of the NCPA (0.3 rad of focus,
+/// which it sees as a residual) with cross-talk into modes the lantern does not sense: not
+/// linearity's `-o` alone. Without a reference for it the integrator writes that cross-talk onto
+/// the DM, where the lantern reads the light it scatters as more focus, and the loop drifts: the
+/// lantern loop keeps less than half of the Strehl that removing the NCPA gains (`exp(0.09) - 1`,
+/// 0.094 of the pyramid alone's). With the reference refreshed every 10 frames it keeps most of it. Noise free, no
+/// guard, D/r0 = 4 at the sensing wavelength.
+#[test]
+fn the_pyramids_reference_for_the_lanterns_offset_stops_the_drift_of_the_400_mode_dm() {
+    let system = paper_system();
+    // The pyramid's reading of the NCPA's correction alone, beyond -o.
+    let mut offset = vec![0.0; system.lantern.sensed_dm_modes().len()];
+    offset[FOCUS] = 0.3;
+    let beyond_sensed = crosstalk_beyond_sensed(&system, &offset);
+    assert!(
+        beyond_sensed > 0.01,
+        "cross-talk beyond the sensed modes {beyond_sensed} rad"
+    );
+
+    let linear = linear_of(system.lantern.model());
+    let unguarded = ControlSpec {
+        lantern_range_rad: f64::INFINITY,
+        lantern_misfit_max: f64::INFINITY,
+        lantern_flux_drop_max: f64::INFINITY,
+        ..ControlSpec::default()
+    };
+    assert_eq!(unguarded.pyramid_reference_frames, 10);
+    let without = ControlSpec {
+        pyramid_reference_frames: 0,
+        ..unguarded
+    };
+    let eventual = |config: Configuration, control: &ControlSpec| {
+        lantern_loop::eventual_strehl(&run_at(&system, 4.0, config, control).strehl)
+    };
+    let single = eventual(Configuration::Single, &unguarded);
+    let gain = single * (0.09f64.exp() - 1.0);
+    let (with_reference, without_reference) = (
+        eventual(Configuration::Multi(&linear), &unguarded),
+        eventual(Configuration::Multi(&linear), &without),
+    );
+    println!("single {single:.3}, linear {with_reference:.3} with the reference, {without_reference:.3} without");
+    assert!(
+        without_reference < single + 0.5 * gain,
+        "without the reference: {without_reference} against single {single}"
+    );
+    assert!(
+        with_reference > single + 0.75 * gain,
+        "with the reference: {with_reference} against single {single}"
+    );
+}
+
+/// The RMS over the modes the lantern does not sense of the pyramid's reading of the DM shape
+/// `-offset` (the offset on the sensed modes).
+fn crosstalk_beyond_sensed(system: &AoSystem, offset: &[f64]) -> f64 {
+    let sensed = system.lantern.sensed_dm_modes();
+    let mut reference = PyramidReference::new(1, system.dm.n_modes(), system.pupil.amplitude.len());
+    let optics = (
+        &system.pupil,
+        &system.dm,
+        &system.pyramid,
+        &system.pyramid_reconstructor,
+    );
+    reference.refresh(optics, &sensed, offset);
+    let c = reference.crosstalk();
+    assert!(sensed.iter().all(|&j| c[j] == 0.0));
+    c.iter().map(|c| c * c).sum::<f64>().sqrt()
+}
+
+/// The pyramid's cross-talk out of the sensed modes is not a linear calibration error: it
+/// vanishes for a flat shape, and it grows as the square of the shape's amplitude (tip 0.25 and
+/// 0.5 rad on the tests' system; a linear cross-talk would double).
+#[test]
+fn the_pyramids_crosstalk_beyond_the_sensed_modes_is_of_second_order() {
+    let system = system();
+    let tip = |a: f64| {
+        let mut offset = vec![0.0; system.lantern.sensed_dm_modes().len()];
+        offset[0] = a;
+        offset
+    };
+    assert_eq!(crosstalk_beyond_sensed(&system, &tip(0.0)), 0.0);
+    let (small, large) = (
+        crosstalk_beyond_sensed(&system, &tip(0.25)),
+        crosstalk_beyond_sensed(&system, &tip(0.5)),
+    );
+    println!("cross-talk beyond the sensed modes: {small:.4} rad for 0.25 rad of tip, {large:.4} for 0.5");
+    let order = (large / small).log2();
+    assert!((order - 2.0).abs() < 0.3, "cross-talk grows as amplitude^{order}");
 }

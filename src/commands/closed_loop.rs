@@ -600,15 +600,18 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
         }
     }
     let matrix = super::loop_matrix::summary(&super::loop_matrix::cells(&study));
+    let worst = matrix["worst_difference"]
+        .as_f64()
+        .map_or_else(|| "none".to_string(), |w| format!("{w:+.3}"));
     println!(
         "matrix ({} seeds x {} photon levels): {} of {} multi-WFS runs end more than {} below the pyramid alone \
-         (worst {}), {} with a guard trip (matrix.csv, matrix.png)",
+         (worst difference {}), {} with a guard trip (matrix.csv, matrix.png)",
         seeds.len(),
         photons.len(),
         matrix["below_single"],
         matrix["compared_with_single"],
         super::loop_matrix::LOSS_TOLERANCE,
-        matrix["worst_difference"],
+        worst,
         matrix["with_guard_trip"]
     );
     println!("wrote {}", args.out.display());

@@ -105,7 +105,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         "The BPM stage's lantern makes the ports (as the paper's loop, a beam-propagated one); the reconstructors read them with \
          the model characterization fitted to it (its first 9 modes), so the loop is not tested on its own model's ports; {frames} frames at {rate} Hz per run; the lantern loop closes at frame {start}; a static {ncpa} rad focus NCPA \
          that only the lantern sees; gain {gain}, leak {leak}, f_cutoff {cutoff} Hz; D/r0 given at {r0_nm:.0} nm (the \
-         paper's code: 500 nm); the lantern's reconstructors read {ports}. Eventual Strehl at the lantern's \
+         paper's code: 500 nm); the lantern's reconstructors read {ports}; {reference}. Eventual Strehl at the lantern's \
          entrance (mean of the last 400 frames, or the last 40 % of shorter runs):\n\n{table}\n\
          {figures}\
          Per frame (all runs, in parallel on every core): {:.2} ms, of which pyramid {:.2}, DM {:.2}, \
@@ -133,6 +133,13 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             "its ports normalised to the model's unaberrated flux (a departure from the paper: docs/closed-loop.md)"
         } else {
             "its raw port intensities, as the paper"
+        },
+        reference = match scenario.control.pyramid_reference_frames {
+            0 => "the pyramid has no reference for the NCPA correction, as the paper".to_string(),
+            n => format!(
+                "every {n} frames the pyramid is given a reference for the DM shape the lantern path holds \
+                 (a departure from the paper: docs/closed-loop.md)"
+            ),
         },
     );
     Ok(Section {
