@@ -149,6 +149,10 @@ pub struct AoSystem {
     pub lantern: LanternWfs,
     /// The static NCPA (radians) on the pupil grid, seen by the lantern and the science camera.
     pub ncpa: Vec<f64>,
+    /// The pyramid through which [`PyramidReference`] reads the lantern path's DM shape: `None`,
+    /// the sensing pyramid itself; another, a model of it that is not exact
+    /// ([`AoSystem::with_reference_pyramid`]).
+    pub reference_pyramid: Option<ModulatedPyramid>,
 }
 
 /// Which sensors close the loop.
@@ -294,7 +298,26 @@ impl AoSystem {
             pyramid_reconstructor,
             lantern,
             ncpa,
+            reference_pyramid: None,
         })
+    }
+
+    /// Computes the pyramid's reference through `pyramid` (a model of the sensing pyramid, on the
+    /// same pupil and with as many signals) instead of the sensing pyramid, read by the same
+    /// reconstructor.
+    pub fn with_reference_pyramid(mut self, pyramid: ModulatedPyramid) -> Result<Self> {
+        if pyramid.n_signals() != self.pyramid.n_signals() {
+            return Err(crate::error::LoopError::Mismatch {
+                origin: "closed loop".into(),
+                message: format!(
+                    "the reference pyramid has {} signals, the sensing one {}",
+                    pyramid.n_signals(),
+                    self.pyramid.n_signals()
+                ),
+            });
+        }
+        self.reference_pyramid = Some(pyramid);
+        Ok(self)
     }
 
     /// Runs `control.frames` frames through `screen` (consumed: each configuration gets its own
@@ -423,7 +446,8 @@ impl AoSystem {
                     if reference.advance() {
                         // A background refresh, timed with the pyramid's optics.
                         lap(&mut t.reconstruction, &mut clock);
-                        let optics = (&self.pupil, &self.dm, &self.pyramid, &self.pyramid_reconstructor);
+                        let pyramid = self.reference_pyramid.as_ref().unwrap_or(&self.pyramid);
+                        let optics = (&self.pupil, &self.dm, pyramid, &self.pyramid_reconstructor);
                         reference.refresh(optics, &sensed, &offset);
                         lap(&mut t.pyramid, &mut clock);
                     }

@@ -847,3 +847,43 @@ fn the_pyramids_crosstalk_beyond_the_sensed_modes_is_of_second_order() {
     let order = (large / small).log2();
     assert!((order - 2.0).abs() < 0.3, "cross-talk grows as amplitude^{order}");
 }
+
+/// No inverse crime in the reference: read through a model of the pyramid whose modulation is
+/// off by `error` (a fraction of the paper's 5 lambda/D), the reference still stops the drift of
+/// the test above: linear 0.953 and 0.948 for -10 % and +10 % (0.957 exact, 0.885 without a
+/// reference), against the pyramid alone's 0.877.
+#[test]
+fn a_reference_through_an_inexact_pyramid_model_still_stops_the_drift() {
+    let unguarded = ControlSpec {
+        lantern_range_rad: f64::INFINITY,
+        lantern_misfit_max: f64::INFINITY,
+        lantern_flux_drop_max: f64::INFINITY,
+        ..ControlSpec::default()
+    };
+    let exact = paper_system();
+    let linear = linear_of(exact.lantern.model());
+    let single = lantern_loop::eventual_strehl(&run_at(&exact, 4.0, Configuration::Single, &unguarded).strehl);
+    let gain = single * (0.09f64.exp() - 1.0);
+    for error in [-0.1, 0.1] {
+        let spec = PyramidSpec {
+            modulation_radius_lambda_over_d: 5.0 * (1.0 + error),
+            ..PyramidSpec::default()
+        };
+        let model = ModulatedPyramid::new(&exact.pupil, spec).unwrap();
+        let system = paper_system().with_reference_pyramid(model).unwrap();
+        let multi = run_at(&system, 4.0, Configuration::Multi(&linear), &unguarded);
+        let strehl = lantern_loop::eventual_strehl(&multi.strehl);
+        println!("modulation off by {error:+}: linear {strehl:.3} against single {single:.3}");
+        assert!(
+            strehl > single + 0.75 * gain,
+            "modulation off by {error}: {strehl} against single {single}"
+        );
+    }
+    // A model with other signals is refused.
+    let finer = PyramidSpec {
+        detector_binning: 1,
+        ..PyramidSpec::default()
+    };
+    let finer = ModulatedPyramid::new(&exact.pupil, finer).unwrap();
+    assert!(paper_system().with_reference_pyramid(finer).is_err());
+}
