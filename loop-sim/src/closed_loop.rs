@@ -271,6 +271,14 @@ fn lap(slot: &mut f64, start: &mut Instant) {
     *start = now;
 }
 
+/// A mismatch between the closed loop's parts.
+fn mismatch(message: String) -> crate::error::LoopError {
+    crate::error::LoopError::Mismatch {
+        origin: "closed loop".into(),
+        message,
+    }
+}
+
 impl AoSystem {
     /// Puts the parts together; the NCPA must be sampled on the pupil.
     pub fn new(
@@ -282,14 +290,11 @@ impl AoSystem {
         ncpa: Vec<f64>,
     ) -> Result<Self> {
         if ncpa.len() != pupil.amplitude.len() {
-            return Err(crate::error::LoopError::Mismatch {
-                origin: "closed loop".into(),
-                message: format!(
-                    "the NCPA has {} samples, the pupil {}",
-                    ncpa.len(),
-                    pupil.amplitude.len()
-                ),
-            });
+            return Err(mismatch(format!(
+                "the NCPA has {} samples, the pupil {}",
+                ncpa.len(),
+                pupil.amplitude.len()
+            )));
         }
         Ok(Self {
             pupil,
@@ -307,14 +312,11 @@ impl AoSystem {
     /// reconstructor.
     pub fn with_reference_pyramid(mut self, pyramid: ModulatedPyramid) -> Result<Self> {
         if pyramid.n_signals() != self.pyramid.n_signals() {
-            return Err(crate::error::LoopError::Mismatch {
-                origin: "closed loop".into(),
-                message: format!(
-                    "the reference pyramid has {} signals, the sensing one {}",
-                    pyramid.n_signals(),
-                    self.pyramid.n_signals()
-                ),
-            });
+            return Err(mismatch(format!(
+                "the reference pyramid has {} signals, the sensing one {}",
+                pyramid.n_signals(),
+                self.pyramid.n_signals()
+            )));
         }
         self.reference_pyramid = Some(pyramid);
         Ok(self)
@@ -335,17 +337,14 @@ impl AoSystem {
         if let Configuration::Multi(r) = config
             && (r.n_ports() != self.lantern.model().n_ports() || r.n_modes() != self.lantern.model().n_modes())
         {
-            return Err(crate::error::LoopError::Mismatch {
-                origin: "closed loop".into(),
-                message: format!(
-                    "the {} reconstructor reads {} ports into {} modes, the lantern model has {} ports and {} modes",
-                    r.name(),
-                    r.n_ports(),
-                    r.n_modes(),
-                    self.lantern.model().n_ports(),
-                    self.lantern.model().n_modes()
-                ),
-            });
+            return Err(mismatch(format!(
+                "the {} reconstructor reads {} ports into {} modes, the lantern model has {} ports and {} modes",
+                r.name(),
+                r.n_ports(),
+                r.n_modes(),
+                self.lantern.model().n_ports(),
+                self.lantern.model().n_modes()
+            )));
         }
         let sensed = self.lantern.sensed_dm_modes();
         let alpha = filter_alpha(control.cutoff_hz, control.loop_rate_hz);
