@@ -351,11 +351,8 @@ impl AoSystem {
         let mut high = TemporalFilter::new(Band::High, alpha, sensed.len());
         let mut low = TemporalFilter::new(Band::Low, alpha, sensed.len());
         let mut integrator = LeakyIntegrator::new(control.gain, control.leak, k);
-        let reference_frames = match config {
-            Configuration::Multi(_) => control.pyramid_reference_frames,
-            Configuration::Single => 0,
-        };
-        let mut reference = PyramidReference::new(reference_frames, k, pixels);
+        // Advanced and read on the lantern loop's frames only: the pyramid alone has no offset.
+        let mut reference = PyramidReference::new(control.pyramid_reference_frames, k, pixels);
         // The lantern path's offset `g (H(p) + L(l) - p)` on the sensed modes.
         let mut offset = vec![0.0; sensed.len()];
         let dt = 1.0 / control.loop_rate_hz;

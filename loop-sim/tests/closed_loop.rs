@@ -195,6 +195,16 @@ fn photon_noise_on_the_lantern_is_poisson_about_the_noise_free_intensities() {
 /// lantern model at its estimates misses the measured intensities, and the misfit guard (the
 /// default) ignores the lantern on every frame, so the loop is the single-WFS one.
 /// One run of `config` under `control` through the test screen at `d_over_r0`.
+/// `control` with the range, misfit and flux guards off.
+fn without_guards(control: ControlSpec) -> ControlSpec {
+    ControlSpec {
+        lantern_range_rad: f64::INFINITY,
+        lantern_misfit_max: f64::INFINITY,
+        lantern_flux_drop_max: f64::INFINITY,
+        ..control
+    }
+}
+
 fn run_at(system: &AoSystem, d_over_r0: f64, config: Configuration, control: &ControlSpec) -> LoopRun {
     system.run(screen(system, d_over_r0), config, control, &|| ()).unwrap()
 }
@@ -216,12 +226,7 @@ fn the_misfit_guard_ignores_a_lantern_that_its_model_does_not_explain() {
         frames: 150,
         ..ControlSpec::default()
     };
-    let unguarded = ControlSpec {
-        lantern_misfit_max: f64::INFINITY,
-        lantern_range_rad: f64::INFINITY,
-        lantern_flux_drop_max: f64::INFINITY,
-        ..guarded
-    };
+    let unguarded = without_guards(guarded);
     let run = |config, control: &ControlSpec| run_at(&system, 2.0, config, control);
     let single = run(Configuration::Single, &guarded);
     let blind = run(Configuration::Multi(&wrong), &unguarded);
@@ -779,12 +784,7 @@ fn the_pyramids_reference_for_the_lanterns_offset_stops_the_drift_of_the_400_mod
     );
 
     let linear = linear_of(system.lantern.model());
-    let unguarded = ControlSpec {
-        lantern_range_rad: f64::INFINITY,
-        lantern_misfit_max: f64::INFINITY,
-        lantern_flux_drop_max: f64::INFINITY,
-        ..ControlSpec::default()
-    };
+    let unguarded = without_guards(ControlSpec::default());
     assert_eq!(unguarded.pyramid_reference_frames, 10);
     let without = ControlSpec {
         pyramid_reference_frames: 0,
@@ -854,23 +854,19 @@ fn the_pyramids_crosstalk_beyond_the_sensed_modes_is_of_second_order() {
 /// reference), against the pyramid alone's 0.877.
 #[test]
 fn a_reference_through_an_inexact_pyramid_model_still_stops_the_drift() {
-    let unguarded = ControlSpec {
-        lantern_range_rad: f64::INFINITY,
-        lantern_misfit_max: f64::INFINITY,
-        lantern_flux_drop_max: f64::INFINITY,
-        ..ControlSpec::default()
-    };
-    let exact = paper_system();
-    let linear = linear_of(exact.lantern.model());
-    let single = lantern_loop::eventual_strehl(&run_at(&exact, 4.0, Configuration::Single, &unguarded).strehl);
+    let unguarded = without_guards(ControlSpec::default());
+    // One system throughout: the pyramid alone has no reference, and each model replaces the last.
+    let mut system = paper_system();
+    let linear = linear_of(system.lantern.model());
+    let single = lantern_loop::eventual_strehl(&run_at(&system, 4.0, Configuration::Single, &unguarded).strehl);
     let gain = single * (0.09f64.exp() - 1.0);
     for error in [-0.1, 0.1] {
         let spec = PyramidSpec {
             modulation_radius_lambda_over_d: 5.0 * (1.0 + error),
             ..PyramidSpec::default()
         };
-        let model = ModulatedPyramid::new(&exact.pupil, spec).unwrap();
-        let system = paper_system().with_reference_pyramid(model).unwrap();
+        let model = ModulatedPyramid::new(&system.pupil, spec).unwrap();
+        system = system.with_reference_pyramid(model).unwrap();
         let multi = run_at(&system, 4.0, Configuration::Multi(&linear), &unguarded);
         let strehl = lantern_loop::eventual_strehl(&multi.strehl);
         println!("modulation off by {error:+}: linear {strehl:.3} against single {single:.3}");
@@ -884,6 +880,6 @@ fn a_reference_through_an_inexact_pyramid_model_still_stops_the_drift() {
         detector_binning: 1,
         ..PyramidSpec::default()
     };
-    let finer = ModulatedPyramid::new(&exact.pupil, finer).unwrap();
-    assert!(paper_system().with_reference_pyramid(finer).is_err());
+    let finer = ModulatedPyramid::new(&system.pupil, finer).unwrap();
+    assert!(system.with_reference_pyramid(finer).is_err());
 }
