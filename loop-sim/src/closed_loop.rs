@@ -84,6 +84,12 @@ pub struct ControlSpec {
     /// Frames between refreshes of the pyramid's reference for the lantern path's offset
     /// ([`PyramidReference`]; 0: none, the paper's complementary filters alone).
     pub pyramid_reference_frames: usize,
+    /// The DM's tip command at the first frame (radians; 0: a flat mirror). A tiny value (1e-6)
+    /// measures the loop's sensitivity to its state: where the loop is linear the change fades;
+    /// beyond the pyramid's range (high D/r0) the loop amplifies it, and how far the run ends from
+    /// the unperturbed one on the same turbulence is how much of a difference between two
+    /// configurations on one realisation is that sensitivity, not either sensor.
+    pub initial_tip_rad: f64,
 }
 
 impl Default for ControlSpec {
@@ -100,6 +106,7 @@ impl Default for ControlSpec {
             lantern_misfit_max: 0.25,
             lantern_flux_drop_max: 0.05,
             pyramid_reference_frames: 10,
+            initial_tip_rad: 0.0,
         }
     }
 }
@@ -132,6 +139,14 @@ impl ControlSpec {
             if value.is_nan() || value <= 0.0 {
                 return Err(parameter_error(origin, name, value, expected));
             }
+        }
+        if !self.initial_tip_rad.is_finite() {
+            return Err(parameter_error(
+                origin,
+                "initial_tip_rad",
+                self.initial_tip_rad,
+                "a finite number of radians",
+            ));
         }
         if self.frames == 0 {
             return Err(parameter_error(origin, "frames", 0, "at least 1"));
@@ -351,6 +366,7 @@ impl AoSystem {
         let mut high = TemporalFilter::new(Band::High, alpha, sensed.len());
         let mut low = TemporalFilter::new(Band::Low, alpha, sensed.len());
         let mut integrator = LeakyIntegrator::new(control.gain, control.leak, k);
+        integrator.nudge(0, control.initial_tip_rad);
         // Advanced and read on the lantern loop's frames only: the pyramid alone has no offset.
         let mut reference = PyramidReference::new(control.pyramid_reference_frames, k, pixels);
         // The lantern path's offset `g (H(p) + L(l) - p)` on the sensed modes.

@@ -25,6 +25,11 @@ impl LeakyIntegrator {
         &self.commands
     }
 
+    /// Adds `rad` to the command of `mode`.
+    pub fn nudge(&mut self, mode: usize, rad: f64) {
+        self.commands[mode] += rad;
+    }
+
     /// Integrates the residual estimate `error`.
     pub fn update(&mut self, error: &[f64]) {
         assert_eq!(error.len(), self.commands.len(), "integrator input");

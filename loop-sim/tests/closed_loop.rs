@@ -116,6 +116,39 @@ fn the_lantern_corrects_the_ncpa_that_the_pyramid_cannot_see() {
     assert_eq!(single.lantern_frames, 0);
 }
 
+/// Where the loop is linear the perturbed start fades: 1e-6 rad of tip moves the first frames'
+/// Strehl by about 3e-7 and, 150 frames on, by at most a tenth of that (the well-sensed modes damp
+/// it at the loop's gain, the poorly sensed ones only at its leak). Beyond the pyramid's range the
+/// two runs part instead, by a few hundredths of Strehl (docs/closed-loop.md).
+#[test]
+fn the_perturbed_pyramid_alone_fades_in_weak_turbulence() {
+    let system = system();
+    let control = |initial_tip_rad| ControlSpec {
+        frames: 200,
+        initial_tip_rad,
+        ..ControlSpec::default()
+    };
+    let run = |tip| {
+        system
+            .run(screen(&system, 2.0), Configuration::Single, &control(tip), &|| ())
+            .unwrap()
+    };
+    let (single, perturbed) = (run(0.0), run(1e-6));
+    let largest = |range: std::ops::Range<usize>| {
+        single.strehl[range.clone()]
+            .iter()
+            .zip(&perturbed.strehl[range])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+    };
+    let (first, last) = (largest(0..10), largest(150..200));
+    assert!(first > 1e-8 && first < 1e-5, "the first frames differ by {first}");
+    assert!(
+        last < first / 10.0,
+        "the runs differ by {last} after 150 frames, {first} at first"
+    );
+}
+
 #[test]
 fn the_same_seed_gives_the_same_run() {
     let system = system();
