@@ -229,7 +229,8 @@ fn the_loop_does_not_depend_on_the_thread_count() {
 /// `--seeds` and `--lantern-photons` lists run the whole matrix: matrix.csv's differences are the
 /// eventual Strehls recomputed from strehl.csv (the mean of the last 40 % of a short run), the
 /// pyramid alone's run (which does not see the lantern) serves every lantern photon level and
-/// differs between seeds, summary.json counts what the CSV holds; a photon level of 0 is refused.
+/// differs between seeds, summary.json counts what the CSV holds, the loop's sensitivity and each
+/// cell's mean and standard error are those of the CSV's runs; a photon level of 0 is refused.
 #[test]
 fn seeds_and_photon_levels_run_the_whole_matrix() {
     let dir = scratch("loop-matrix");
@@ -304,8 +305,59 @@ fn seeds_and_photon_levels_run_the_whole_matrix() {
     }
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-    assert_eq!(summary["matrix"]["cells"], 8);
+    assert_eq!(summary["matrix"]["runs"], 8);
     assert_eq!(summary["matrix"]["below_single"], below);
+    // The loop's sensitivity: the RMS over seeds of the perturbed pyramid alone minus the pyramid
+    // alone, one perturbed run a seed and D/r0 whatever the photon level.
+    for (i, d) in ["4", "8"].iter().enumerate() {
+        let pairs: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| r[3] == *d && r[2] == "inf")
+            .map(|r| (r[5].parse().unwrap(), r[7].parse().unwrap()))
+            .collect();
+        assert_eq!(pairs.len(), 2);
+        let rms = (pairs.iter().map(|(s, p)| (p - s).powi(2)).sum::<f64>() / 2.0).sqrt();
+        let reported = summary["matrix"]["loop_sensitivity"][i]["rms_difference"]
+            .as_f64()
+            .unwrap();
+        assert!((reported - rms).abs() < 1e-5, "D/r0 {d}: {reported} vs {rms}");
+        let other: Vec<&str> = rows
+            .iter()
+            .filter(|r| r[3] == *d && r[2] == "200")
+            .map(|r| r[7])
+            .collect();
+        let same: Vec<&str> = rows
+            .iter()
+            .filter(|r| r[3] == *d && r[2] == "inf")
+            .map(|r| r[7])
+            .collect();
+        assert_eq!(other, same, "the perturbed pyramid alone serves every photon level");
+    }
+    // matrix_cells.csv: each cell's mean difference and standard error over the two seeds.
+    let cell_rows = std::fs::read_to_string(out.join("matrix_cells.csv")).unwrap();
+    let cell_rows: Vec<Vec<&str>> = cell_rows.lines().skip(1).map(|l| l.split(',').collect()).collect();
+    assert_eq!(cell_rows.len(), 4, "one cell a photon level and D/r0");
+    assert_eq!(summary["matrix"]["cells"], 4);
+    let mut losing = 0;
+    for c in &cell_rows {
+        // config,lantern_photons,d_over_r0,seeds,mean_difference,standard_error,worst,sensitivity,guarded,loses
+        let d: Vec<f64> = rows
+            .iter()
+            .filter(|r| r[2] == c[1] && r[3] == c[2])
+            .map(|r| r[6].parse().unwrap())
+            .collect();
+        let mean = (d[0] + d[1]) / 2.0;
+        let standard_error = (d[0] - d[1]).abs() / 2.0;
+        let (m, se): (f64, f64) = (c[4].parse().unwrap(), c[5].parse().unwrap());
+        assert!(
+            (m - mean).abs() < 1e-5 && (se - standard_error).abs() < 1e-5,
+            "{c:?}: {mean} {standard_error}"
+        );
+        let loses = mean < -0.005 && mean + 2.0 * standard_error < -0.005;
+        assert_eq!(c[9], loses.to_string(), "{c:?}");
+        losing += usize::from(loses);
+    }
+    assert_eq!(summary["matrix"]["cells_losing"], losing);
     assert_eq!(summary["runs"].as_array().unwrap().len(), 16);
     assert!(out.join("matrix.png").is_file());
     assert_refused(&run("200,200"), &["photon level is repeated"]);

@@ -101,9 +101,20 @@ pub struct RunSummary {
     pub run: LoopRun,
 }
 
+/// The name under which a matrix runs the pyramid alone perturbed.
+pub const PERTURBED_SINGLE: &str = "single-perturbed";
+
+/// The tip (radians) by which the perturbed pyramid alone starts away from a flat DM
+/// ([`ControlSpec::initial_tip_rad`]).
+pub const PERTURBATION_RAD: f64 = 1e-6;
+
 /// What a study measured.
 pub struct LoopStudy {
     pub runs: Vec<RunSummary>,
+    /// With several seeds or photon levels, the pyramid alone with its DM's tip started
+    /// [`PERTURBATION_RAD`] further on each seed and D/r0: the loop's own sensitivity, against
+    /// which the matrix reads every difference (`loop_matrix`).
+    pub perturbed: Vec<RunSummary>,
     pub calibration_s: f64,
     pub signals: usize,
 }
@@ -275,11 +286,18 @@ pub fn study(
         .iter()
         .flat_map(|&s| photon_levels.iter().map(move |&p| (s, p)))
         .collect();
+    // A matrix also runs the pyramid alone perturbed, to measure the loop's own sensitivity.
+    let perturbed = PERTURBED_SINGLE.to_string();
+    let matrix_configs: Vec<&String> = if cells.len() > 1 {
+        configs.iter().chain([&perturbed]).collect()
+    } else {
+        configs.iter().collect()
+    };
     let jobs: Vec<(f64, &String)> = scenario
         .turbulence
         .d_over_r0
         .iter()
-        .flat_map(|&d| configs.iter().map(move |c| (d, c)))
+        .flat_map(|&d| matrix_configs.iter().map(move |&c| (d, c)))
         .collect();
     let frames = scenario.control.frames as u64;
     let progress = progress_bar("closed loop", frames * (jobs.len() * cells.len()) as u64);
@@ -307,8 +325,9 @@ pub fn study(
                 .map(|&(d_over_r0, name)| {
                     // The pyramid alone does not see the lantern: its run at an earlier photon
                     // level of this seed serves them all.
+                    let pyramid_alone = name == "single" || *name == perturbed;
                     let earlier = runs.iter().find(|r: &&RunSummary| {
-                        name == "single" && r.config == "single" && r.seed == seed && r.d_over_r0 == d_over_r0
+                        pyramid_alone && &r.config == name && r.seed == seed && r.d_over_r0 == d_over_r0
                     });
                     if let Some(r) = earlier {
                         progress.inc(frames);
@@ -320,14 +339,19 @@ pub fn study(
                             run: r.run.clone(),
                         });
                     }
+                    let mut control = scenario.control;
                     let config = match name.as_str() {
                         "single" => Configuration::Single,
+                        PERTURBED_SINGLE => {
+                            control.initial_tip_rad += PERTURBATION_RAD;
+                            Configuration::Single
+                        }
                         other => Configuration::Multi(pick(other).expect("every configuration has a reconstructor")),
                     };
                     let spec = scenario.turbulence.screen(&scenario.telescope, d_over_r0)?;
                     let screen =
                         InfinitePhaseScreen::new(&spec, stream_seed(seed, &format!("turbulence D/r0 = {d_over_r0}")))?;
-                    let run = system.run(screen, config, &scenario.control, &|| progress.inc(1))?;
+                    let run = system.run(screen, config, &control, &|| progress.inc(1))?;
                     Ok(RunSummary {
                         config: name.clone(),
                         d_over_r0,
@@ -340,8 +364,10 @@ pub fn study(
             runs.extend(cell_runs);
         }
         progress.finish_and_clear();
+        let (perturbed, runs) = runs.into_iter().partition(|r| r.config == PERTURBED_SINGLE);
         Ok(LoopStudy {
             runs,
+            perturbed,
             calibration_s,
             signals,
         })
@@ -385,6 +411,8 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
     let ms = study.stage_ms();
     let cells = super::loop_matrix::cells(study);
     super::loop_matrix::write_csv(&out.join("matrix.csv"), &cells)?;
+    let stats = super::loop_matrix::cell_stats(&cells);
+    super::loop_matrix::write_cell_csv(&out.join("matrix_cells.csv"), &stats, &cells)?;
     super::loop_matrix::plot(&out.join("matrix.png"), scenario, configs, &cells)?;
     let summary = json!({
         "runs": runs,
@@ -614,6 +642,44 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
         worst,
         matrix["with_guard_trip"]
     );
+    if let Some(levels) = matrix["loop_sensitivity"]
+        .as_array()
+        .filter(|_| !study.perturbed.is_empty())
+    {
+        let rms: Vec<String> = levels
+            .iter()
+            .map(|l| {
+                format!(
+                    "{} at D/r0 = {}",
+                    l["rms_difference"].as_f64().map_or("-".into(), |v| format!("{v:.3}")),
+                    l["d_over_r0"]
+                )
+            })
+            .collect();
+        println!(
+            "the loop's own sensitivity (the pyramid alone started 1e-6 rad away, RMS over seeds of its difference): {}; \
+             {} runs below by more than {} plus twice it",
+            rms.join(", "),
+            matrix["below_single_beyond_sensitivity"],
+            super::loop_matrix::LOSS_TOLERANCE
+        );
+        println!(
+            "cells (configuration, photons, D/r0) whose mean over the seeds is below -{} by more than 2 standard errors: {} of {} (matrix_cells.csv)",
+            super::loop_matrix::LOSS_TOLERANCE,
+            matrix["cells_losing"],
+            matrix["cells"]
+        );
+        for l in matrix["losing"].as_array().into_iter().flatten() {
+            println!(
+                "  {} at {} photons, D/r0 = {}: mean {:+.3} (standard error {:.3})",
+                l["config"].as_str().unwrap_or("?"),
+                l["lantern_photons"].as_str().unwrap_or("?"),
+                l["d_over_r0"],
+                l["mean_difference"].as_f64().unwrap_or(f64::NAN),
+                l["standard_error"].as_f64().unwrap_or(f64::NAN)
+            );
+        }
+    }
     println!("wrote {}", args.out.display());
     Ok(())
 }

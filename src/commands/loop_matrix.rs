@@ -1,7 +1,14 @@
 //! The loop matrix: each multi-WFS configuration's eventual Strehl against the pyramid alone's on
 //! the same turbulence and photon draws, for every seed, lantern photon level and D/r0, with the
-//! frames on which the lantern's guards set it aside; `matrix.csv`, the heat map `matrix.png` and the
-//! counts in `summary.json`.
+//! frames on which the lantern's guards set it aside; `matrix.csv`, the per-cell statistics in
+//! `matrix_cells.csv`, the heat map `matrix.png` and the counts in `summary.json`.
+//!
+//! One run's difference is not the lantern's alone: beyond the pyramid's linear range (high D/r0)
+//! the loop amplifies any change of its state, and the pyramid alone started 1e-6 rad of tip away
+//! (`ControlSpec::initial_tip_rad`) ends up to a few hundredths of Strehl from the unperturbed run
+//! on the same turbulence. The matrix measures that sensitivity at each D/r0 and
+//! judges a configuration on the mean of its differences over the seeds: a cell loses when that
+//! mean is below `-LOSS_TOLERANCE` by more than two standard errors.
 
 use std::path::Path;
 
@@ -18,6 +25,8 @@ pub const LOSS_TOLERANCE: f64 = 0.005;
 
 /// One multi-WFS run beside the pyramid alone's run on the same seed, photons and D/r0.
 pub struct Cell {
+    /// The perturbed pyramid alone's on the same seed and D/r0 (`None` when not run).
+    pub single_perturbed: Option<f64>,
     pub config: String,
     pub seed: u64,
     pub lantern_photons: PhotonLevel,
@@ -44,6 +53,11 @@ pub fn cells(study: &LoopStudy) -> Vec<Cell> {
         .iter()
         .filter(|r| r.config != "single")
         .map(|r| Cell {
+            single_perturbed: study
+                .perturbed
+                .iter()
+                .find(|s| s.seed == r.seed && s.d_over_r0 == r.d_over_r0)
+                .map(eventual),
             config: r.config.clone(),
             seed: r.seed,
             lantern_photons: r.lantern_photons,
@@ -67,11 +81,11 @@ pub fn cells(study: &LoopStudy) -> Vec<Cell> {
 
 pub fn write_csv(path: &Path, cells: &[Cell]) -> Result<(), CliError> {
     let mut csv = String::from(
-        "config,seed,lantern_photons,d_over_r0,eventual_strehl,single_eventual_strehl,difference,lantern_tripped_at,flux_guard_frames,range_guard_frames,misfit_guard_frames\n",
+        "config,seed,lantern_photons,d_over_r0,eventual_strehl,single_eventual_strehl,difference,single_perturbed_eventual_strehl,lantern_tripped_at,flux_guard_frames,range_guard_frames,misfit_guard_frames\n",
     );
     for c in cells {
         csv += &format!(
-            "{},{},{},{},{:.6},{},{},{},{},{},{}\n",
+            "{},{},{},{},{:.6},{},{},{},{},{},{},{}\n",
             c.config,
             c.seed,
             photons_label(c.lantern_photons),
@@ -79,6 +93,7 @@ pub fn write_csv(path: &Path, cells: &[Cell]) -> Result<(), CliError> {
             c.eventual,
             c.single.map_or(String::new(), |s| format!("{s:.6}")),
             c.single.map_or(String::new(), |_| format!("{:.6}", c.difference())),
+            c.single_perturbed.map_or(String::new(), |s| format!("{s:.6}")),
             c.tripped_at.map_or(String::new(), |f| f.to_string()),
             c.guard_frames.flux,
             c.guard_frames.range,
@@ -88,28 +103,158 @@ pub fn write_csv(path: &Path, cells: &[Cell]) -> Result<(), CliError> {
     std::fs::write(path, csv).map_err(|e| CliError::io(path, e))
 }
 
-/// The counts a reader checks first: cells below the pyramid alone (beyond [`LOSS_TOLERANCE`])
-/// and cells where a guard acted (any guard on any frame; the flux guard's permanent trips
-/// counted apart).
+/// The loop's own sensitivity at `d_over_r0`: the RMS over seeds of the perturbed pyramid
+/// alone's eventual Strehl minus the pyramid alone's (`None` without perturbed runs).
+pub fn sensitivity(cells: &[Cell], d_over_r0: f64) -> Option<f64> {
+    let mut seen = Vec::new();
+    let mut squares = Vec::new();
+    for c in cells.iter().filter(|c| c.d_over_r0 == d_over_r0) {
+        if let (Some(s), Some(p)) = (c.single, c.single_perturbed)
+            && !seen.contains(&c.seed)
+        {
+            seen.push(c.seed);
+            squares.push((p - s).powi(2));
+        }
+    }
+    (!squares.is_empty()).then(|| (squares.iter().sum::<f64>() / squares.len() as f64).sqrt())
+}
+
+/// One configuration at one photon level and D/r0, over the seeds.
+pub struct CellStats {
+    pub config: String,
+    pub lantern_photons: PhotonLevel,
+    pub d_over_r0: f64,
+    pub seeds: usize,
+    /// Mean over the seeds of the eventual Strehl minus the pyramid alone's.
+    pub mean_difference: f64,
+    /// Standard error of that mean: the differences' sample standard deviation over the square
+    /// root of the seeds; with one seed, the loop's [`sensitivity`] (NaN without it).
+    pub standard_error: f64,
+    pub worst_difference: f64,
+    /// Seeds on which a guard acted.
+    pub guarded_seeds: usize,
+}
+
+impl CellStats {
+    /// The mean is below `-LOSS_TOLERANCE` by more than two standard errors.
+    pub fn loses(&self) -> bool {
+        self.mean_difference < -LOSS_TOLERANCE && self.mean_difference + 2.0 * self.standard_error < -LOSS_TOLERANCE
+    }
+}
+
+/// The statistics of every (configuration, photon level, D/r0) compared with the pyramid alone,
+/// in the order of `cells`.
+pub fn cell_stats(cells: &[Cell]) -> Vec<CellStats> {
+    let mut stats: Vec<CellStats> = Vec::new();
+    for c in cells.iter().filter(|c| c.single.is_some()) {
+        let same = |config: &str, photons: PhotonLevel, d: f64| {
+            config == c.config && photons == c.lantern_photons && d == c.d_over_r0
+        };
+        if stats.iter().any(|s| same(&s.config, s.lantern_photons, s.d_over_r0)) {
+            continue;
+        }
+        let here: Vec<&Cell> = cells
+            .iter()
+            .filter(|o| o.single.is_some() && same(&o.config, o.lantern_photons, o.d_over_r0))
+            .collect();
+        let n = here.len();
+        let differences: Vec<f64> = here.iter().map(|o| o.difference()).collect();
+        let mean = differences.iter().sum::<f64>() / n as f64;
+        let standard_error = if n > 1 {
+            (differences.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1) as f64 / n as f64).sqrt()
+        } else {
+            sensitivity(cells, c.d_over_r0).unwrap_or(f64::NAN)
+        };
+        stats.push(CellStats {
+            config: c.config.clone(),
+            lantern_photons: c.lantern_photons,
+            d_over_r0: c.d_over_r0,
+            seeds: n,
+            mean_difference: mean,
+            standard_error,
+            worst_difference: differences.iter().copied().fold(f64::INFINITY, f64::min),
+            guarded_seeds: here.iter().filter(|o| o.guard_frames.any()).count(),
+        });
+    }
+    stats
+}
+
+pub fn write_cell_csv(path: &Path, stats: &[CellStats], cells: &[Cell]) -> Result<(), CliError> {
+    let mut csv = String::from(
+        "config,lantern_photons,d_over_r0,seeds,mean_difference,standard_error,worst_difference,loop_sensitivity,guarded_seeds,loses\n",
+    );
+    for s in stats {
+        csv += &format!(
+            "{},{},{},{},{:.6},{:.6},{:.6},{},{},{}\n",
+            s.config,
+            photons_label(s.lantern_photons),
+            s.d_over_r0,
+            s.seeds,
+            s.mean_difference,
+            s.standard_error,
+            s.worst_difference,
+            sensitivity(cells, s.d_over_r0).map_or(String::new(), |v| format!("{v:.6}")),
+            s.guarded_seeds,
+            s.loses(),
+        );
+    }
+    std::fs::write(path, csv).map_err(|e| CliError::io(path, e))
+}
+
+/// The counts a reader checks first: the loop's sensitivity at each D/r0, the cells that lose
+/// ([`CellStats::loses`]), the runs below the pyramid alone (beyond [`LOSS_TOLERANCE`], and
+/// beyond it plus twice the sensitivity), and the runs where a guard acted (any guard on any
+/// frame; the flux guard's permanent trips counted apart).
 pub fn summary(cells: &[Cell]) -> serde_json::Value {
     let compared: Vec<&Cell> = cells.iter().filter(|c| c.single.is_some()).collect();
     let below = compared.iter().filter(|c| c.difference() < -LOSS_TOLERANCE).count();
+    let mut d_values: Vec<f64> = Vec::new();
+    for c in &compared {
+        if !d_values.contains(&c.d_over_r0) {
+            d_values.push(c.d_over_r0);
+        }
+    }
+    let below_sensitivity = compared
+        .iter()
+        .filter(|c| sensitivity(cells, c.d_over_r0).is_some_and(|s| c.difference() < -(LOSS_TOLERANCE + 2.0 * s)))
+        .count();
     let worst = compared.iter().map(|c| c.difference()).fold(f64::INFINITY, f64::min);
+    let stats = cell_stats(cells);
     json!({
-        "cells": cells.len(),
+        "runs": cells.len(),
         "compared_with_single": compared.len(),
         "below_single": below,
         "loss_tolerance": LOSS_TOLERANCE,
+        "loop_sensitivity": d_values
+            .iter()
+            .map(|&d| json!({"d_over_r0": d, "rms_difference": sensitivity(cells, d)}))
+            .collect::<Vec<_>>(),
+        "below_single_beyond_sensitivity": below_sensitivity,
+        "cells": stats.len(),
+        "cells_losing": stats.iter().filter(|s| s.loses()).count(),
+        "losing": stats
+            .iter()
+            .filter(|s| s.loses())
+            .map(|s| json!({
+                "config": s.config,
+                "lantern_photons": photons_label(s.lantern_photons),
+                "d_over_r0": s.d_over_r0,
+                "mean_difference": s.mean_difference,
+                "standard_error": s.standard_error,
+            }))
+            .collect::<Vec<_>>(),
         "worst_difference": if worst.is_finite() { json!(worst) } else { json!(null) },
         "with_guard_trip": cells.iter().filter(|c| c.guard_frames.any()).count(),
         "with_flux_guard_trip": cells.iter().filter(|c| c.tripped_at.is_some()).count(),
     })
 }
 
-/// A panel per multi-WFS configuration: D/r0 across, photon levels down; each cell the worst
-/// difference over the seeds, labelled with it and `G k` where a guard acted in k seeds.
+/// A panel per multi-WFS configuration: D/r0 across, photon levels down; each cell the mean
+/// difference over the seeds, labelled with it, `L` where the cell loses ([`CellStats::loses`])
+/// and `G k` where a guard acted in k seeds.
 pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], cells: &[Cell]) -> Result<(), CliError> {
     let d_values = &scenario.turbulence.d_over_r0;
+    let stats = cell_stats(cells);
     let mut levels: Vec<PhotonLevel> = Vec::new();
     for c in cells {
         if !levels.contains(&c.lantern_photons) {
@@ -124,23 +269,23 @@ pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], cells: &[Cell]
             let mut labels = Vec::new();
             for &level in &levels {
                 for &d in d_values {
-                    let here: Vec<&Cell> = cells
+                    let here = stats
                         .iter()
-                        .filter(|c| &c.config == config && c.lantern_photons == level && c.d_over_r0 == d)
-                        .collect();
-                    let worst = here.iter().map(|c| c.difference()).fold(f64::INFINITY, f64::min);
-                    let trips = here.iter().filter(|c| c.guard_frames.any()).count();
-                    let worst = if worst.is_finite() { worst } else { f64::NAN };
-                    values.push(worst);
-                    let mut label = if worst.is_finite() {
-                        format!("{worst:+.3}")
-                    } else {
-                        "-".into()
-                    };
-                    if trips > 0 {
-                        label += &format!(" G{trips}");
-                    }
-                    labels.push(label);
+                        .find(|s| &s.config == config && s.lantern_photons == level && s.d_over_r0 == d);
+                    values.push(here.map_or(f64::NAN, |s| s.mean_difference));
+                    labels.push(match here {
+                        Some(s) => {
+                            let mut label = format!("{:+.3}", s.mean_difference);
+                            if s.loses() {
+                                label += " L";
+                            }
+                            if s.guarded_seeds > 0 {
+                                label += &format!(" G{}", s.guarded_seeds);
+                            }
+                            label
+                        }
+                        None => "-".into(),
+                    });
                 }
             }
             HeatPanel {
@@ -162,7 +307,8 @@ pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], cells: &[Cell]
         .map(|c| c.seed)
         .collect::<std::collections::BTreeSet<_>>()
         .len();
-    let title =
-        format!("Eventual Strehl minus the pyramid alone's, worst of {seeds} seed(s); G k: a guard acted in k seeds");
+    let title = format!(
+        "Eventual Strehl minus the pyramid alone's, mean of {seeds} seed(s); L: below -{LOSS_TOLERANCE} by more than 2 standard errors; G k: a guard acted in k seeds"
+    );
     heat_panels(path, &title, &panels, 2, 0.01)
 }
