@@ -294,7 +294,7 @@ fn seeds_and_photon_levels_run_the_whole_matrix() {
     assert_eq!(rows.len(), 2 * 2 * 2, "one linear run a seed, photon level and D/r0");
     let mut below = 0;
     for r in &rows {
-        // config,seed,lantern_photons,d_over_r0,eventual,single,difference,tripped_at
+        // config,seed,lantern_photons,d_over_r0,eventual,single,difference,single_perturbed,tripped_at,...
         let (lin, single) = (
             &series[&key("linear", r[3], r[1], r[2])],
             &series[&key("single", r[3], r[1], r[2])],
@@ -321,6 +321,7 @@ fn seeds_and_photon_levels_run_the_whole_matrix() {
             .as_f64()
             .unwrap();
         assert!((reported - rms).abs() < 1e-5, "D/r0 {d}: {reported} vs {rms}");
+        assert!(reported > 0.0, "D/r0 {d}: the perturbed run is the unperturbed one");
         let other: Vec<&str> = rows
             .iter()
             .filter(|r| r[3] == *d && r[2] == "200")

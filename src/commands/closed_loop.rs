@@ -287,9 +287,9 @@ pub fn study(
         .flat_map(|&s| photon_levels.iter().map(move |&p| (s, p)))
         .collect();
     // A matrix also runs the pyramid alone perturbed, to measure the loop's own sensitivity.
-    let perturbed = PERTURBED_SINGLE.to_string();
+    let perturbed_name = PERTURBED_SINGLE.to_string();
     let matrix_configs: Vec<&String> = if cells.len() > 1 {
-        configs.iter().chain([&perturbed]).collect()
+        configs.iter().chain([&perturbed_name]).collect()
     } else {
         configs.iter().collect()
     };
@@ -325,7 +325,7 @@ pub fn study(
                 .map(|&(d_over_r0, name)| {
                     // The pyramid alone does not see the lantern: its run at an earlier photon
                     // level of this seed serves them all.
-                    let pyramid_alone = name == "single" || *name == perturbed;
+                    let pyramid_alone = name == "single" || *name == perturbed_name;
                     let earlier = runs.iter().find(|r: &&RunSummary| {
                         pyramid_alone && &r.config == name && r.seed == seed && r.d_over_r0 == d_over_r0
                     });
@@ -374,8 +374,9 @@ pub fn study(
     })
 }
 
-/// Writes `strehl.csv`, `matrix.csv`, `summary.json`, `strehl_vs_time.png`,
-/// `eventual_strehl.png` and `matrix.png`.
+/// Writes `strehl.csv`, `matrix.csv`, `matrix_cells.csv` (with several seeds), `summary.json`,
+/// `strehl_vs_time.png`, `eventual_strehl.png` and `matrix.png`. The perturbed pyramid alone's
+/// runs are kept only as their eventual Strehl, in `matrix.csv`.
 pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &LoopStudy) -> Result<(), CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
     let mut csv = String::from("frame,config,d_over_r0,seed,lantern_photons,strehl\n");
@@ -412,7 +413,9 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
     let cells = super::loop_matrix::cells(study);
     super::loop_matrix::write_csv(&out.join("matrix.csv"), &cells)?;
     let stats = super::loop_matrix::cell_stats(&cells);
-    super::loop_matrix::write_cell_csv(&out.join("matrix_cells.csv"), &stats, &cells)?;
+    if stats.iter().any(|s| s.seeds > 1) {
+        super::loop_matrix::write_cell_csv(&out.join("matrix_cells.csv"), &stats, &cells)?;
+    }
     super::loop_matrix::plot(&out.join("matrix.png"), scenario, configs, &cells)?;
     let summary = json!({
         "runs": runs,

@@ -20,13 +20,11 @@ use crate::cli_error::CliError;
 use crate::plot::{HeatPanel, heat_panels};
 
 /// How far below the pyramid alone a multi-WFS configuration may end and still count as not
-/// losing (the eventual Strehl's noise between configurations on one realisation).
+/// losing: in a run, and in a cell's mean over the seeds beyond two standard errors.
 pub const LOSS_TOLERANCE: f64 = 0.005;
 
 /// One multi-WFS run beside the pyramid alone's run on the same seed, photons and D/r0.
 pub struct Cell {
-    /// The perturbed pyramid alone's on the same seed and D/r0 (`None` when not run).
-    pub single_perturbed: Option<f64>,
     pub config: String,
     pub seed: u64,
     pub lantern_photons: PhotonLevel,
@@ -34,6 +32,8 @@ pub struct Cell {
     pub eventual: f64,
     /// The pyramid alone's (`None` when `single` was not run).
     pub single: Option<f64>,
+    /// The perturbed pyramid alone's on the same seed and D/r0 (`None` when not run).
+    pub single_perturbed: Option<f64>,
     pub tripped_at: Option<usize>,
     pub guard_frames: lantern_loop::GuardFrames,
 }
@@ -53,11 +53,6 @@ pub fn cells(study: &LoopStudy) -> Vec<Cell> {
         .iter()
         .filter(|r| r.config != "single")
         .map(|r| Cell {
-            single_perturbed: study
-                .perturbed
-                .iter()
-                .find(|s| s.seed == r.seed && s.d_over_r0 == r.d_over_r0)
-                .map(eventual),
             config: r.config.clone(),
             seed: r.seed,
             lantern_photons: r.lantern_photons,
@@ -72,6 +67,11 @@ pub fn cells(study: &LoopStudy) -> Vec<Cell> {
                         && s.lantern_photons == r.lantern_photons
                         && s.d_over_r0 == r.d_over_r0
                 })
+                .map(eventual),
+            single_perturbed: study
+                .perturbed
+                .iter()
+                .find(|s| s.seed == r.seed && s.d_over_r0 == r.d_over_r0)
                 .map(eventual),
             tripped_at: r.run.lantern_tripped_at,
             guard_frames: r.run.guard_frames,
@@ -128,7 +128,7 @@ pub struct CellStats {
     /// Mean over the seeds of the eventual Strehl minus the pyramid alone's.
     pub mean_difference: f64,
     /// Standard error of that mean: the differences' sample standard deviation over the square
-    /// root of the seeds; with one seed, the loop's [`sensitivity`] (NaN without it).
+    /// root of the seeds (NaN with one seed).
     pub standard_error: f64,
     pub worst_difference: f64,
     /// Seeds on which a guard acted.
@@ -136,9 +136,12 @@ pub struct CellStats {
 }
 
 impl CellStats {
-    /// The mean is below `-LOSS_TOLERANCE` by more than two standard errors.
-    pub fn loses(&self) -> bool {
-        self.mean_difference < -LOSS_TOLERANCE && self.mean_difference + 2.0 * self.standard_error < -LOSS_TOLERANCE
+    /// Whether the mean is below `-LOSS_TOLERANCE` by more than two standard errors; `None` with
+    /// one seed, which cannot tell (one run's difference carries the loop's sensitivity). With 5
+    /// seeds a cell whose true mean is at the tolerance is flagged about 6 % of the time
+    /// (Student's t with 4 degrees of freedom).
+    pub fn loses(&self) -> Option<bool> {
+        (self.seeds > 1).then(|| self.mean_difference + 2.0 * self.standard_error < -LOSS_TOLERANCE)
     }
 }
 
@@ -163,7 +166,7 @@ pub fn cell_stats(cells: &[Cell]) -> Vec<CellStats> {
         let standard_error = if n > 1 {
             (differences.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (n - 1) as f64 / n as f64).sqrt()
         } else {
-            sensitivity(cells, c.d_over_r0).unwrap_or(f64::NAN)
+            f64::NAN
         };
         stats.push(CellStats {
             config: c.config.clone(),
@@ -195,7 +198,7 @@ pub fn write_cell_csv(path: &Path, stats: &[CellStats], cells: &[Cell]) -> Resul
             s.worst_difference,
             sensitivity(cells, s.d_over_r0).map_or(String::new(), |v| format!("{v:.6}")),
             s.guarded_seeds,
-            s.loses(),
+            s.loses().map_or(String::new(), |l| l.to_string()),
         );
     }
     std::fs::write(path, csv).map_err(|e| CliError::io(path, e))
@@ -231,10 +234,10 @@ pub fn summary(cells: &[Cell]) -> serde_json::Value {
             .collect::<Vec<_>>(),
         "below_single_beyond_sensitivity": below_sensitivity,
         "cells": stats.len(),
-        "cells_losing": stats.iter().filter(|s| s.loses()).count(),
+        "cells_losing": stats.iter().filter(|s| s.loses() == Some(true)).count(),
         "losing": stats
             .iter()
-            .filter(|s| s.loses())
+            .filter(|s| s.loses() == Some(true))
             .map(|s| json!({
                 "config": s.config,
                 "lantern_photons": photons_label(s.lantern_photons),
@@ -276,7 +279,7 @@ pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], cells: &[Cell]
                     labels.push(match here {
                         Some(s) => {
                             let mut label = format!("{:+.3}", s.mean_difference);
-                            if s.loses() {
+                            if s.loses() == Some(true) {
                                 label += " L";
                             }
                             if s.guarded_seeds > 0 {
