@@ -647,7 +647,7 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
     );
     if let Some(levels) = matrix["loop_sensitivity"]
         .as_array()
-        .filter(|_| !study.perturbed.is_empty())
+        .filter(|l| !study.perturbed.is_empty() && !l.is_empty())
     {
         let rms: Vec<String> = levels
             .iter()
