@@ -21,6 +21,7 @@ use serde_json::json;
 
 use crate::cli_error::CliError;
 use crate::commands::analyze::{Methods, with_reconstructors};
+use crate::commands::loop_matrix::Matrix;
 use crate::commands::model::build_ideal;
 use crate::commands::nn::load_optional_network;
 use crate::commands::recon::GsArgs;
@@ -376,8 +377,8 @@ pub fn study(
 
 /// Writes `strehl.csv`, `matrix.csv`, `matrix_cells.csv` (with several seeds), `summary.json`,
 /// `strehl_vs_time.png`, `eventual_strehl.png` and `matrix.png`. The perturbed pyramid alone's
-/// runs are kept only as their eventual Strehl, in `matrix.csv`.
-pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &LoopStudy) -> Result<(), CliError> {
+/// runs are kept only as their eventual Strehl, in `matrix.csv`. Returns the study's matrix.
+pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &LoopStudy) -> Result<Matrix, CliError> {
     std::fs::create_dir_all(out).map_err(|e| CliError::io(out, e))?;
     let mut csv = String::from("frame,config,d_over_r0,seed,lantern_photons,strehl\n");
     for r in &study.runs {
@@ -410,16 +411,15 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
         })
         .collect();
     let ms = study.stage_ms();
-    let cells = super::loop_matrix::cells(study);
-    super::loop_matrix::write_csv(&out.join("matrix.csv"), &cells)?;
-    let stats = super::loop_matrix::cell_stats(&cells);
-    if stats.iter().any(|s| s.seeds > 1) {
-        super::loop_matrix::write_cell_csv(&out.join("matrix_cells.csv"), &stats, &cells)?;
+    let matrix = Matrix::of(study);
+    super::loop_matrix::write_csv(&out.join("matrix.csv"), &matrix)?;
+    if matrix.stats.iter().any(|s| s.seeds > 1) {
+        super::loop_matrix::write_cell_csv(&out.join("matrix_cells.csv"), &matrix)?;
     }
-    super::loop_matrix::plot(&out.join("matrix.png"), scenario, configs, &cells)?;
+    super::loop_matrix::plot(&out.join("matrix.png"), scenario, configs, &matrix)?;
     let summary = json!({
         "runs": runs,
-        "matrix": super::loop_matrix::summary(&cells),
+        "matrix": super::loop_matrix::summary(&matrix),
         "ms_per_frame": {
             "turbulence": ms.turbulence, "dm": ms.dm, "pyramid": ms.pyramid, "lantern": ms.lantern,
             "reconstruction": ms.reconstruction, "strehl": ms.strehl, "total": ms.total(),
@@ -531,7 +531,8 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
             log_y: false,
         },
         &series,
-    )
+    )?;
+    Ok(matrix)
 }
 
 /// `D/r0 = d`, with where it is given and its value at the sensing wavelength when they differ.
@@ -589,7 +590,8 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
         .clone()
         .unwrap_or_else(|| vec![scenario.lantern.photons]);
     let study = study(&scenario, model, network.as_ref(), &args.configs, &seeds, &photons)?;
-    write_study(&args.out, &scenario, &args.configs, &study)?;
+    let written = write_study(&args.out, &scenario, &args.configs, &study)?;
+    let matrix = super::loop_matrix::summary(&written);
     if seeds.len() * photons.len() > 1 {
         println!("seed {}, lantern photons {}:", seeds[0], photons_label(photons[0]));
     }
@@ -630,7 +632,6 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
             );
         }
     }
-    let matrix = super::loop_matrix::summary(&super::loop_matrix::cells(&study));
     let worst = matrix["worst_difference"]
         .as_f64()
         .map_or_else(|| "none".to_string(), |w| format!("{w:+.3}"));
@@ -645,19 +646,11 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
         worst,
         matrix["with_guard_trip"]
     );
-    if let Some(levels) = matrix["loop_sensitivity"]
-        .as_array()
-        .filter(|l| !study.perturbed.is_empty() && !l.is_empty())
-    {
-        let rms: Vec<String> = levels
+    if !written.sensitivity.is_empty() {
+        let rms: Vec<String> = written
+            .sensitivity
             .iter()
-            .map(|l| {
-                format!(
-                    "{} at D/r0 = {}",
-                    l["rms_difference"].as_f64().map_or("-".into(), |v| format!("{v:.3}")),
-                    l["d_over_r0"]
-                )
-            })
+            .map(|(d, rms)| format!("{rms:.3} at D/r0 = {d:?}"))
             .collect();
         println!(
             "the loop's own sensitivity (the pyramid alone started 1e-6 rad away, RMS over seeds of its difference): {}; \
@@ -666,20 +659,21 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
             matrix["below_single_beyond_sensitivity"],
             super::loop_matrix::LOSS_TOLERANCE
         );
+        let losing: Vec<_> = written.stats.iter().filter(|s| s.loses() == Some(true)).collect();
         println!(
             "cells (configuration, photons, D/r0) whose mean over the seeds is below -{} by more than 2 standard errors: {} of {} (matrix_cells.csv)",
             super::loop_matrix::LOSS_TOLERANCE,
-            matrix["cells_losing"],
-            matrix["cells"]
+            losing.len(),
+            written.stats.len()
         );
-        for l in matrix["losing"].as_array().into_iter().flatten() {
+        for s in losing {
             println!(
-                "  {} at {} photons, D/r0 = {}: mean {:+.3} (standard error {:.3})",
-                l["config"].as_str().unwrap_or("?"),
-                l["lantern_photons"].as_str().unwrap_or("?"),
-                l["d_over_r0"],
-                l["mean_difference"].as_f64().unwrap_or(f64::NAN),
-                l["standard_error"].as_f64().unwrap_or(f64::NAN)
+                "  {} at {} photons, D/r0 = {:?}: mean {:+.3} (standard error {:.3})",
+                s.config,
+                photons_label(s.lantern_photons),
+                s.d_over_r0,
+                s.mean_difference,
+                s.standard_error
             );
         }
     }

@@ -46,7 +46,7 @@ impl Cell {
 }
 
 /// The cells of `study`, in its runs' order.
-pub fn cells(study: &LoopStudy) -> Vec<Cell> {
+fn cells(study: &LoopStudy) -> Vec<Cell> {
     let eventual = |r: &super::closed_loop::RunSummary| eventual_strehl(&r.run.strehl);
     study
         .runs
@@ -79,11 +79,11 @@ pub fn cells(study: &LoopStudy) -> Vec<Cell> {
         .collect()
 }
 
-pub fn write_csv(path: &Path, cells: &[Cell]) -> Result<(), CliError> {
+pub fn write_csv(path: &Path, matrix: &Matrix) -> Result<(), CliError> {
     let mut csv = String::from(
         "config,seed,lantern_photons,d_over_r0,eventual_strehl,single_eventual_strehl,difference,single_perturbed_eventual_strehl,lantern_tripped_at,flux_guard_frames,range_guard_frames,misfit_guard_frames\n",
     );
-    for c in cells {
+    for c in &matrix.cells {
         csv += &format!(
             "{},{},{},{},{:.6},{},{},{},{},{},{},{}\n",
             c.config,
@@ -103,20 +103,36 @@ pub fn write_csv(path: &Path, cells: &[Cell]) -> Result<(), CliError> {
     std::fs::write(path, csv).map_err(|e| CliError::io(path, e))
 }
 
-/// The loop's own sensitivity at `d_over_r0`: the RMS over seeds of the perturbed pyramid
-/// alone's eventual Strehl minus the pyramid alone's (`None` without perturbed runs).
-pub fn sensitivity(cells: &[Cell], d_over_r0: f64) -> Option<f64> {
-    let mut seen = Vec::new();
-    let mut squares = Vec::new();
-    for c in cells.iter().filter(|c| c.d_over_r0 == d_over_r0) {
-        if let (Some(s), Some(p)) = (c.single, c.single_perturbed)
-            && !seen.contains(&c.seed)
-        {
-            seen.push(c.seed);
-            squares.push((p - s).powi(2));
+/// The loop's own sensitivity at each D/r0 of `study`'s perturbed runs, in their order: the RMS
+/// over seeds of the perturbed pyramid alone's eventual Strehl minus the pyramid alone's on the
+/// same seed (each seed's run counted once, whatever the photon levels it served).
+fn sensitivity(study: &LoopStudy) -> Vec<(f64, f64)> {
+    let eventual = |r: &super::closed_loop::RunSummary| eventual_strehl(&r.run.strehl);
+    let mut squares: Vec<(f64, Vec<(u64, f64)>)> = Vec::new();
+    for p in &study.perturbed {
+        let Some(single) = study
+            .runs
+            .iter()
+            .find(|s| s.config == "single" && s.seed == p.seed && s.d_over_r0 == p.d_over_r0)
+        else {
+            continue;
+        };
+        let square = (eventual(p) - eventual(single)).powi(2);
+        match squares.iter_mut().find(|(d, _)| *d == p.d_over_r0) {
+            Some((_, seeds)) if seeds.iter().any(|(seed, _)| *seed == p.seed) => {}
+            Some((_, seeds)) => seeds.push((p.seed, square)),
+            None => squares.push((p.d_over_r0, vec![(p.seed, square)])),
         }
     }
-    (!squares.is_empty()).then(|| (squares.iter().sum::<f64>() / squares.len() as f64).sqrt())
+    squares
+        .into_iter()
+        .map(|(d, seeds)| {
+            (
+                d,
+                (seeds.iter().map(|(_, q)| q).sum::<f64>() / seeds.len() as f64).sqrt(),
+            )
+        })
+        .collect()
 }
 
 /// One configuration at one photon level and D/r0, over the seeds.
@@ -145,9 +161,34 @@ impl CellStats {
     }
 }
 
+/// A study's matrix, computed once: its multi-WFS runs, their statistics over the seeds and the
+/// loop's sensitivity.
+pub struct Matrix {
+    pub cells: Vec<Cell>,
+    pub stats: Vec<CellStats>,
+    /// `(D/r0, RMS)` of [`sensitivity`].
+    pub sensitivity: Vec<(f64, f64)>,
+}
+
+impl Matrix {
+    pub fn of(study: &LoopStudy) -> Self {
+        let cells = cells(study);
+        Self {
+            stats: cell_stats(&cells),
+            sensitivity: sensitivity(study),
+            cells,
+        }
+    }
+
+    /// The loop's sensitivity at `d_over_r0` (`None` without perturbed runs there).
+    pub fn sensitivity_at(&self, d_over_r0: f64) -> Option<f64> {
+        self.sensitivity.iter().find(|(d, _)| *d == d_over_r0).map(|&(_, s)| s)
+    }
+}
+
 /// The statistics of every (configuration, photon level, D/r0) compared with the pyramid alone,
 /// in the order of `cells`.
-pub fn cell_stats(cells: &[Cell]) -> Vec<CellStats> {
+fn cell_stats(cells: &[Cell]) -> Vec<CellStats> {
     let mut stats: Vec<CellStats> = Vec::new();
     for c in cells.iter().filter(|c| c.single.is_some()) {
         let same = |config: &str, photons: PhotonLevel, d: f64| {
@@ -182,11 +223,11 @@ pub fn cell_stats(cells: &[Cell]) -> Vec<CellStats> {
     stats
 }
 
-pub fn write_cell_csv(path: &Path, stats: &[CellStats], cells: &[Cell]) -> Result<(), CliError> {
+pub fn write_cell_csv(path: &Path, matrix: &Matrix) -> Result<(), CliError> {
     let mut csv = String::from(
         "config,lantern_photons,d_over_r0,seeds,mean_difference,standard_error,worst_difference,loop_sensitivity,guarded_seeds,loses\n",
     );
-    for s in stats {
+    for s in &matrix.stats {
         csv += &format!(
             "{},{},{},{},{:.6},{:.6},{:.6},{},{},{}\n",
             s.config,
@@ -196,7 +237,9 @@ pub fn write_cell_csv(path: &Path, stats: &[CellStats], cells: &[Cell]) -> Resul
             s.mean_difference,
             s.standard_error,
             s.worst_difference,
-            sensitivity(cells, s.d_over_r0).map_or(String::new(), |v| format!("{v:.6}")),
+            matrix
+                .sensitivity_at(s.d_over_r0)
+                .map_or(String::new(), |v| format!("{v:.6}")),
             s.guarded_seeds,
             s.loses().map_or(String::new(), |l| l.to_string()),
         );
@@ -208,7 +251,8 @@ pub fn write_cell_csv(path: &Path, stats: &[CellStats], cells: &[Cell]) -> Resul
 /// ([`CellStats::loses`]), the runs below the pyramid alone (beyond [`LOSS_TOLERANCE`], and
 /// beyond it plus twice the sensitivity), and the runs where a guard acted (any guard on any
 /// frame; the flux guard's permanent trips counted apart).
-pub fn summary(cells: &[Cell]) -> serde_json::Value {
+pub fn summary(matrix: &Matrix) -> serde_json::Value {
+    let (cells, stats) = (&matrix.cells, &matrix.stats);
     let compared: Vec<&Cell> = cells.iter().filter(|c| c.single.is_some()).collect();
     let below = compared.iter().filter(|c| c.difference() < -LOSS_TOLERANCE).count();
     let mut d_values: Vec<f64> = Vec::new();
@@ -219,10 +263,13 @@ pub fn summary(cells: &[Cell]) -> serde_json::Value {
     }
     let below_sensitivity = compared
         .iter()
-        .filter(|c| sensitivity(cells, c.d_over_r0).is_some_and(|s| c.difference() < -(LOSS_TOLERANCE + 2.0 * s)))
+        .filter(|c| {
+            matrix
+                .sensitivity_at(c.d_over_r0)
+                .is_some_and(|s| c.difference() < -(LOSS_TOLERANCE + 2.0 * s))
+        })
         .count();
     let worst = compared.iter().map(|c| c.difference()).fold(f64::INFINITY, f64::min);
-    let stats = cell_stats(cells);
     json!({
         "runs": cells.len(),
         "compared_with_single": compared.len(),
@@ -230,7 +277,7 @@ pub fn summary(cells: &[Cell]) -> serde_json::Value {
         "loss_tolerance": LOSS_TOLERANCE,
         "loop_sensitivity": d_values
             .iter()
-            .map(|&d| json!({"d_over_r0": d, "rms_difference": sensitivity(cells, d)}))
+            .map(|&d| json!({"d_over_r0": d, "rms_difference": matrix.sensitivity_at(d)}))
             .collect::<Vec<_>>(),
         "below_single_beyond_sensitivity": below_sensitivity,
         "cells": stats.len(),
@@ -255,9 +302,9 @@ pub fn summary(cells: &[Cell]) -> serde_json::Value {
 /// A panel per multi-WFS configuration: D/r0 across, photon levels down; each cell the mean
 /// difference over the seeds, labelled with it, `L` where the cell loses ([`CellStats::loses`])
 /// and `G k` where a guard acted in k seeds.
-pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], cells: &[Cell]) -> Result<(), CliError> {
+pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], matrix: &Matrix) -> Result<(), CliError> {
     let d_values = &scenario.turbulence.d_over_r0;
-    let stats = cell_stats(cells);
+    let (cells, stats) = (&matrix.cells, &matrix.stats);
     let mut levels: Vec<PhotonLevel> = Vec::new();
     for c in cells {
         if !levels.contains(&c.lantern_photons) {

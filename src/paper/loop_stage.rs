@@ -34,7 +34,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         &[scenario.lantern.photons],
     )?;
     let dir = ctx.file("loop");
-    write_study(&dir, &scenario, &configs, &result)?;
+    let matrix = write_study(&dir, &scenario, &configs, &result)?;
     let mut table = format!(
         "| D/r0 at {:.0} nm | at {:.0} nm | {} |\n|---|---|{}\n",
         scenario.turbulence.r0_wavelength_m * 1e9,
@@ -73,8 +73,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     }
     // The paper: every multi-WFS configuration above the pyramid alone up to moderate D/r0, below it
     // at the highest.
-    let cells = loop_matrix::cells(&result);
-    let compared: Vec<_> = cells.iter().filter(|c| c.single.is_some()).collect();
+    let compared: Vec<_> = matrix.cells.iter().filter(|c| c.single.is_some()).collect();
     let held = compared
         .iter()
         .filter(|c| c.difference() >= -loop_matrix::LOSS_TOLERANCE)
