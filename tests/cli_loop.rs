@@ -115,6 +115,101 @@ fn loop_runs_with_the_command_lines_overrides() {
     assert_eq!(scenario["lantern"]["network"], s(&net));
     assert!(out.join("strehl.csv").exists());
 
+    // The gradient solve starts from the linear reading by default, whether a network is given or
+    // not; `lantern.gradient_start = "network"` starts it from the network's, and needs one.
+    let gradient_strehl = |out: &std::path::Path| -> Vec<f64> {
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        summary["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|r| r["config"] == "gradient")
+            .map(|r| r["eventual_strehl"].as_f64().unwrap())
+            .collect()
+    };
+    let rerun = |config: &std::path::Path, net: Option<&std::path::Path>, out: &std::path::Path| {
+        let mut args = vec![
+            "loop".to_string(),
+            "--config".into(),
+            s(config),
+            "--out".into(),
+            s(out),
+            "--configs".into(),
+            "single,gradient".into(),
+            "--model".into(),
+            s(&model),
+            "--lantern-photons".into(),
+            "1000".into(),
+            "--r0-wavelength-m".into(),
+            "1.55e-6".into(),
+            "--dr0".into(),
+            "2,4".into(),
+            "--frames".into(),
+            "40".into(),
+        ];
+        if let Some(net) = net {
+            args.extend(["--net".into(), s(net)]);
+        }
+        lantern(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+    let without_net = dir.join("without-net");
+    succeeds(rerun(&config, None, &without_net));
+    assert_eq!(
+        gradient_strehl(&without_net),
+        gradient_strehl(&out),
+        "the default start is the linear reading"
+    );
+    let from_network = dir.join("network-start.toml");
+    std::fs::write(
+        &from_network,
+        SMALL.replace("pupil_pixels = 24", "pupil_pixels = 24\ngradient_start = \"network\""),
+    )
+    .unwrap();
+    let network_out = dir.join("network-start");
+    succeeds(rerun(&from_network, Some(&net), &network_out));
+    assert_ne!(
+        gradient_strehl(&network_out),
+        gradient_strehl(&out),
+        "the network's start is another start"
+    );
+    assert_refused(
+        &rerun(&from_network, None, &dir.join("no-net")),
+        &["gradient_start", "--net"],
+    );
+
+    // `--sensitivity` adds the perturbed pyramid alone to a one-seed run, which otherwise has none.
+    let sensitivity_of = |out: &std::path::Path| -> serde_json::Value {
+        let summary: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        summary["matrix"]["loop_sensitivity"].clone()
+    };
+    assert_eq!(sensitivity_of(&out), serde_json::json!([]), "measured only when asked");
+    let with_sensitivity = dir.join("with-sensitivity");
+    succeeds(lantern(&[
+        "loop",
+        "--config",
+        &s(&config),
+        "--out",
+        &s(&with_sensitivity),
+        "--configs",
+        "single",
+        "--model",
+        &s(&model),
+        "--dr0",
+        "2,4",
+        "--frames",
+        "40",
+        "--sensitivity",
+    ]));
+    let measured = sensitivity_of(&with_sensitivity);
+    let measured = measured.as_array().unwrap();
+    assert_eq!(measured.len(), 2, "one per D/r0: {measured:?}");
+    assert!(
+        measured.iter().all(|m| m["rms_difference"].as_f64().unwrap() >= 0.0),
+        "{measured:?}"
+    );
+
     // A network trained on absolute intensities does not read what the loop feeds it.
     let absolute = dir.join("absolute.npz");
     train_one_epoch(&model, &absolute, 100, false);

@@ -435,6 +435,9 @@ fn paper_job_writes_its_report_and_figures() {
     assert_eq!(lantern_stage["jacobian_singular_values"].as_array().unwrap().len(), 9);
     let strehl = summary["Closed loop"]["D/r0=16/single"].as_f64().unwrap();
     assert!(strehl > 0.0 && strehl <= 1.0, "{strehl}");
+    // The loop stage measures its own sensitivity (the pyramid alone perturbed), one seed or not.
+    let sensitivity = summary["Closed loop"]["D/r0=16/sensitivity"].as_f64().unwrap();
+    assert!(sensitivity.is_finite() && sensitivity >= 0.0, "{sensitivity}");
     // Characterization of the BPM lantern from a plan on the ideal one: the entrance basis
     // predicts it several times better than the paper's square basis made on the ideal lantern
     // (measured 1.8e-3 against 1.9e-2 on this coarse propagation); on the ideal lantern as its own

@@ -28,4 +28,4 @@ pub use closed_loop::{
 pub use error::{LoopError, Result};
 pub use lantern_calib;
 pub use latency::Latency;
-pub use scenario::Scenario;
+pub use scenario::{GradientStart, Scenario};

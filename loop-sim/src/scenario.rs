@@ -113,6 +113,22 @@ pub struct LanternSpec {
     /// Scale the ports to the unaberrated model's total flux before reconstruction (a departure
     /// from the paper, `LanternWfs::signal`); false: the raw intensities, as the paper.
     pub normalise_flux: bool,
+    /// Where the `gradient` configuration's local solve starts each frame.
+    pub gradient_start: GradientStart,
+}
+
+/// The warm start of the loop's gradient solve (a local Levenberg-Marquardt fit of the model to
+/// the ports, which ends in the basin it starts in).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GradientStart {
+    /// The linear reconstructor's reading: linear in the ports, so photon noise moves it by an
+    /// error of zero mean (to first order) that grows as one over the square root of the flux.
+    Linear,
+    /// The network's reading (needs a network): a wider capture range, but a network trained
+    /// noise free reads low-flux ports far from its training set, and the solve ends in the
+    /// basin its start lies in (on the paper's system at 50 photons, docs/results.md, the worse one).
+    Network,
 }
 
 impl Default for LanternSpec {
@@ -125,6 +141,7 @@ impl Default for LanternSpec {
             network: None,
             photons: None,
             normalise_flux: true,
+            gradient_start: GradientStart::Linear,
         }
     }
 }

@@ -97,8 +97,12 @@ pub struct Methods<'a> {
     pub twin_image: bool,
     /// Seed of those starts.
     pub seed: u64,
-    /// A trained network: studied too, and the gradient solver's warm start.
+    /// A trained network: studied too, and the gradient solver's warm start when
+    /// `gradient_from_network`.
     pub network: Option<&'a NeuralReconstructor>,
+    /// Whether the gradient solver starts from the network's reading (when a network is given)
+    /// rather than from the linear reconstructor's.
+    pub gradient_from_network: bool,
     /// Gerchberg-Saxton's options.
     pub gs: GsArgs,
     /// How the linear and gradient reconstructors read the ports (Gerchberg-Saxton's iterations
@@ -108,7 +112,7 @@ pub struct Methods<'a> {
 
 /// Calls `f` with every reconstructor calibrated on `model` and reading the ports as
 /// `methods.flux` says: linear, the network if given, Gerchberg-Saxton (from linear), gradient
-/// (warm-started from the network if given, else from linear).
+/// (warm-started from the network if given and `methods.gradient_from_network`, else from linear).
 pub fn with_reconstructors<T>(
     model: &LanternModel,
     methods: Methods,
@@ -124,8 +128,8 @@ pub fn with_reconstructors<T>(
         ..GradientSettings::default()
     };
     let warm_start: &dyn Reconstructor = match methods.network {
-        Some(network) => network,
-        None => &linear,
+        Some(network) if methods.gradient_from_network => network,
+        _ => &linear,
     };
     let gradient = GradientRetrieval::new(model, settings, Some(warm_start));
     let gs = methods.gs.solver(model, &linear)?;
@@ -266,6 +270,7 @@ pub fn linearity(
         twin_image: true,
         seed: args.methods.seed,
         network,
+        gradient_from_network: true,
         gs: args.methods.gs,
         flux: PortFlux::Absolute,
     };
@@ -338,6 +343,7 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         twin_image: true,
         seed: args.methods.seed,
         network: network.as_ref(),
+        gradient_from_network: true,
         gs: args.methods.gs,
         flux: PortFlux::Absolute,
     };

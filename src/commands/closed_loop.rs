@@ -13,7 +13,7 @@ use lantern_loop::pupil::Pupil;
 use lantern_loop::pyramid::ModulatedPyramid;
 use lantern_loop::pyramid_calibration::PyramidReconstructor;
 use lantern_loop::turbulence::InfinitePhaseScreen;
-use lantern_loop::{AoSystem, Configuration, Latency, LoopRun, Scenario, StageTimes, eventual_strehl};
+use lantern_loop::{AoSystem, Configuration, GradientStart, Latency, LoopRun, Scenario, StageTimes, eventual_strehl};
 use lantern_model::model_file::load_model;
 use lantern_model::{Injection, LanternModel, PortFlux, Reconstructor};
 use rayon::prelude::*;
@@ -56,7 +56,8 @@ pub struct LoopArgs {
     /// against its fitted model, so the loop is not tested on its own model's ports.
     #[arg(long)]
     pub truth_model: Option<PathBuf>,
-    /// Network weights for `nn` (and the gradient solver's warm start), instead of the scenario's.
+    /// Network weights for `nn` (and the gradient solver's warm start with
+    /// `lantern.gradient_start = "network"`), instead of the scenario's.
     #[arg(long)]
     pub net: Option<PathBuf>,
     /// Seed of the turbulence (one stream per D/r0) and of the lantern's photon draws.
@@ -69,6 +70,11 @@ pub struct LoopArgs {
     /// for noise free (e.g. `inf,1000,200,50`; default: the scenario's, noise free).
     #[arg(long, value_delimiter = ',', value_parser = parse_photons)]
     pub lantern_photons: Option<Vec<PhotonLevel>>,
+    /// Also run the pyramid alone with its DM's tip started 1e-6 rad away, the loop's own
+    /// sensitivity (`loop_sensitivity` in summary.json): what one run cannot resolve. Always done
+    /// with several seeds or photon levels.
+    #[arg(long)]
+    pub sensitivity: bool,
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
@@ -199,7 +205,8 @@ pub fn guard_note(run: &LoopRun) -> Option<String> {
 
 /// Runs the study of `scenario` for `configs`, the lantern `model` with an optional `network`:
 /// every D/r0 and configuration for each seed (its turbulence and photon draws) and each lantern
-/// photon level, the pyramid calibrated once.
+/// photon level, the pyramid calibrated once; with `measure_sensitivity`, or several seeds or
+/// photon levels, also the pyramid alone perturbed ([`PERTURBATION_RAD`]) on each seed and D/r0.
 pub fn study(
     scenario: &Scenario,
     model: LanternModel,
@@ -207,6 +214,7 @@ pub fn study(
     configs: &[String],
     seeds: &[u64],
     photon_levels: &[PhotonLevel],
+    measure_sensitivity: bool,
 ) -> Result<LoopStudy, CliError> {
     if seeds.is_empty() || photon_levels.is_empty() {
         return Err(CliError::Usage(
@@ -236,6 +244,13 @@ pub fn study(
     if configs.iter().any(|c| c == "nn") && network.is_none() {
         return Err(CliError::Usage(
             "the `nn` configuration needs trained weights: --net W.npz or lantern.network in the scenario (`lantern nn train`)"
+                .into(),
+        ));
+    }
+    let gradient_from_network = scenario.lantern.gradient_start == GradientStart::Network;
+    if gradient_from_network && network.is_none() && configs.iter().any(|c| c == "gradient") {
+        return Err(CliError::Usage(
+            "lantern.gradient_start = \"network\" needs trained weights: --net W.npz or lantern.network in the scenario (`lantern nn train --flux-matched`)"
                 .into(),
         ));
     }
@@ -273,13 +288,15 @@ pub fn study(
                 .into(),
         ));
     }
-    // The loop's gradient solve is local, from its warm start near the closed-loop residual: no
-    // extra starts and no twin image, which doubles its latency (docs/closed-loop.md).
+    // The loop's gradient solve is local, from its warm start near the closed-loop residual
+    // (`lantern.gradient_start`): no extra starts and no twin image, which doubles its latency
+    // (docs/closed-loop.md).
     let methods = Methods {
         starts: 0,
         twin_image: false,
         seed: seeds[0],
         network,
+        gradient_from_network,
         gs: GsArgs::default(),
         flux,
     };
@@ -289,7 +306,7 @@ pub fn study(
         .collect();
     // A matrix also runs the pyramid alone perturbed, to measure the loop's own sensitivity.
     let perturbed_name = PERTURBED_SINGLE.to_string();
-    let matrix_configs: Vec<&String> = if cells.len() > 1 {
+    let matrix_configs: Vec<&String> = if measure_sensitivity || cells.len() > 1 {
         configs.iter().chain([&perturbed_name]).collect()
     } else {
         configs.iter().collect()
@@ -589,7 +606,15 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
         .lantern_photons
         .clone()
         .unwrap_or_else(|| vec![scenario.lantern.photons]);
-    let study = study(&scenario, model, network.as_ref(), &args.configs, &seeds, &photons)?;
+    let study = study(
+        &scenario,
+        model,
+        network.as_ref(),
+        &args.configs,
+        &seeds,
+        &photons,
+        args.sensitivity,
+    )?;
     let written = write_study(&args.out, &scenario, &args.configs, &study)?;
     let matrix = super::loop_matrix::summary(&written);
     if seeds.len() * photons.len() > 1 {

@@ -255,12 +255,6 @@ pub fn summary(matrix: &Matrix) -> serde_json::Value {
     let (cells, stats) = (&matrix.cells, &matrix.stats);
     let compared: Vec<&Cell> = cells.iter().filter(|c| c.single.is_some()).collect();
     let below = compared.iter().filter(|c| c.difference() < -LOSS_TOLERANCE).count();
-    let mut d_values: Vec<f64> = Vec::new();
-    for c in &compared {
-        if !d_values.contains(&c.d_over_r0) {
-            d_values.push(c.d_over_r0);
-        }
-    }
     let below_sensitivity = compared
         .iter()
         .filter(|c| {
@@ -275,9 +269,10 @@ pub fn summary(matrix: &Matrix) -> serde_json::Value {
         "compared_with_single": compared.len(),
         "below_single": below,
         "loss_tolerance": LOSS_TOLERANCE,
-        "loop_sensitivity": d_values
+        "loop_sensitivity": matrix
+            .sensitivity
             .iter()
-            .map(|&d| json!({"d_over_r0": d, "rms_difference": matrix.sensitivity_at(d)}))
+            .map(|&(d, rms)| json!({"d_over_r0": d, "rms_difference": rms}))
             .collect::<Vec<_>>(),
         "below_single_beyond_sensitivity": below_sensitivity,
         "cells": stats.len(),

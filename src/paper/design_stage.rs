@@ -87,7 +87,15 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let mut loop_summary = serde_json::Map::new();
     let mut eventual = Vec::new();
     for (name, model) in [("paper", verified.paper_model), ("best", verified.best_model)] {
-        let result = loop_study(&scenario, model, None, &configs, &[ctx.seed], &[Some(LOOP_PHOTONS)])?;
+        let result = loop_study(
+            &scenario,
+            model,
+            None,
+            &configs,
+            &[ctx.seed],
+            &[Some(LOOP_PHOTONS)],
+            false,
+        )?;
         let strehls: Vec<f64> = scenario
             .turbulence
             .d_over_r0

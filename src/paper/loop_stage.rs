@@ -6,7 +6,7 @@
 //! frames (stage 3), as one would record them on the bench.
 
 use lantern_calib::NeuralReconstructor;
-use lantern_loop::Scenario;
+use lantern_loop::{GradientStart, Scenario};
 use lantern_model::model_file::load_model;
 use serde_json::json;
 
@@ -32,11 +32,12 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         &configs,
         &[ctx.seed],
         &[scenario.lantern.photons],
+        true,
     )?;
     let dir = ctx.file("loop");
     let matrix = write_study(&dir, &scenario, &configs, &result)?;
     let mut table = format!(
-        "| D/r0 at {:.0} nm | at {:.0} nm | {} |\n|---|---|{}\n",
+        "| D/r0 at {:.0} nm | at {:.0} nm | {} | sensitivity |\n|---|---|{}---|\n",
         scenario.turbulence.r0_wavelength_m * 1e9,
         scenario.telescope.wavelength_m * 1e9,
         configs.join(" | "),
@@ -53,7 +54,14 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             })
             .collect();
         let sensing = scenario.turbulence.d_over_r0_at_sensing(&scenario.telescope, d)?;
-        table += &format!("| {d} | {sensing:.1} | {} |\n", cells.join(" | "));
+        let sensitivity = matrix.sensitivity_at(d).unwrap_or(f64::NAN);
+        summary.insert(format!("D/r0={d}/sensitivity"), json!(sensitivity));
+        let sensitivity = if sensitivity >= 1e-3 {
+            format!("{sensitivity:.3}")
+        } else {
+            format!("{sensitivity:.0e}")
+        };
+        table += &format!("| {d} | {sensing:.1} | {} | {sensitivity} |\n", cells.join(" | "));
     }
     let study_result = &result;
     let guards: Vec<String> = scenario
@@ -104,8 +112,10 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         "The BPM stage's lantern makes the ports (as the paper's loop, a beam-propagated one); the reconstructors read them with \
          the model characterization fitted to it (its first 9 modes), so the loop is not tested on its own model's ports; {frames} frames at {rate} Hz per run; the lantern loop closes at frame {start}; a static {ncpa} rad focus NCPA \
          that only the lantern sees; gain {gain}, leak {leak}, f_cutoff {cutoff} Hz; D/r0 given at {r0_nm:.0} nm (the \
-         paper's code: 500 nm); the lantern's reconstructors read {ports}; {reference}. Eventual Strehl at the lantern's \
-         entrance (mean of the last 400 frames, or the last 40 % of shorter runs):\n\n{table}\n\
+         paper's code: 500 nm); the lantern's reconstructors read {ports}; {reference}; the gradient solve starts each frame from {gradient_start}. Eventual Strehl at the lantern's \
+         entrance (mean of the last 400 frames, or the last 40 % of shorter runs), and the loop's own sensitivity: how far the pyramid alone's \
+         eventual Strehl moves when its DM's tip starts {tip:e} rad away from flat, which changes nothing physical (docs/closed-loop.md). \
+         One seed does not resolve differences between configurations of a few times that size:\n\n{table}\n\
          {figures}\
          Per frame (all runs, in parallel on every core): {:.2} ms, of which pyramid {:.2}, DM {:.2}, \
          reconstruction {:.2}, turbulence {:.2}, lantern {:.2}, Strehl {:.2}; the pyramid's interaction matrix \
@@ -132,6 +142,11 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             "its ports normalised to the model's unaberrated flux (a departure from the paper: docs/closed-loop.md)"
         } else {
             "its raw port intensities, as the paper"
+        },
+        tip = crate::commands::closed_loop::PERTURBATION_RAD,
+        gradient_start = match scenario.lantern.gradient_start {
+            GradientStart::Linear => "the linear reconstructor's reading",
+            GradientStart::Network => "the network's reading",
         },
         reference = match scenario.control.pyramid_reference_frames {
             0 => "the pyramid has no reference for the NCPA correction, as the paper".to_string(),

@@ -75,6 +75,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             twin_image: true,
             seed: ctx.seed,
             network: Some(&trained.network),
+            gradient_from_network: true,
             gs: GsArgs::default(),
             flux: PortFlux::Absolute,
         };
