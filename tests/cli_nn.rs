@@ -42,6 +42,22 @@ fn train_recon_and_study_with_the_network() {
     assert!(std::fs::metadata(dir.join("net.loss.png")).unwrap().len() > 1000);
     let network = NeuralReconstructor::load(&weights).unwrap();
     assert_eq!(network.hidden_sizes(), vec![64, 16]);
+    // A photon count must be > 0 (`--photons`: Poisson noise on the frames).
+    assert_refused(
+        &lantern(&[
+            "nn",
+            "train",
+            "--model",
+            m,
+            "--out",
+            dir.join("bad.npz").to_str().unwrap(),
+            "--samples",
+            "10",
+            "--photons",
+            "0",
+        ]),
+        &["photons"],
+    );
 
     // Intensities of a few aberrations, reconstructed by the CLI and by the library.
     let model_lib = lantern_model::model_file::load_model(&model).unwrap();

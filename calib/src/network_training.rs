@@ -16,7 +16,7 @@ use lantern_model::{LanternModel, ModelError, PortFlux, Reconstructor, Result};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
-use rand_distr::{Distribution, Uniform};
+use rand_distr::{Distribution, Poisson, Uniform};
 
 use crate::neural_network::{DenseLayer, NeuralReconstructor, standardise};
 use crate::paper_draw::paper_draw;
@@ -35,20 +35,37 @@ pub struct FrameSet {
 impl FrameSet {
     /// `samples` frames of the paper's draw (RMS up to `max_rms_rad`) through `model`, from `seed`.
     pub fn simulate(model: &LanternModel, samples: usize, max_rms_rad: f64, seed: u64) -> Result<Self> {
-        Self::simulate_reading(model, samples, max_rms_rad, seed, PortFlux::Absolute)
+        Self::simulate_reading(model, samples, max_rms_rad, seed, PortFlux::Absolute, None)
     }
 
     /// The same frames read as `flux` says: flux-matched, each scaled to the flat model's total
-    /// flux, what a flux-normalised loop feeds its network.
+    /// flux, what a flux-normalised loop feeds its network; with `photons`, each frame's ports
+    /// first drawn as the loop's lantern draws them (`lantern_loop::lantern_wfs`): Poisson counts
+    /// of mean `photons x I_n` (a flat frame of throughput 1 collects `photons`), read as
+    /// `counts / photons`, from their own stream of `seed`.
     pub fn simulate_reading(
         model: &LanternModel,
         samples: usize,
         max_rms_rad: f64,
         seed: u64,
         flux: PortFlux,
+        photons: Option<f64>,
     ) -> Result<Self> {
         let coefficients = paper_draw(samples, model.n_modes(), max_rms_rad, seed)?;
         let mut intensities = model.intensities_batch(&coefficients);
+        if let Some(photons) = photons {
+            lantern_model::error::require_positive("photons", photons)?;
+            let mut rng = StdRng::seed_from_u64(crate::stream_seed(seed, "photon noise"));
+            for v in intensities.iter_mut() {
+                let mean = photons * v.max(0.0);
+                let counts = if mean > 0.0 {
+                    Poisson::new(mean).map_or(0.0, |law| law.sample(&mut rng))
+                } else {
+                    0.0
+                };
+                *v = counts / photons;
+            }
+        }
         let matched_flux = flux
             .is_matched()
             .then(|| model.intensities(&vec![0.0; model.n_modes()]).iter().sum::<f64>());

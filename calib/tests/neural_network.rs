@@ -202,7 +202,7 @@ fn a_flux_matched_network_reads_the_ports_shape() {
 
     let model = paper_model();
     let flat: f64 = model.intensities(&[0.0; 9]).iter().sum();
-    let frames = FrameSet::simulate_reading(&model, 20, 1.0, 3, PortFlux::Matched).unwrap();
+    let frames = FrameSet::simulate_reading(&model, 20, 1.0, 3, PortFlux::Matched, None).unwrap();
     assert_eq!(frames.matched_flux, Some(flat));
     for f in frames.intensities.chunks_exact(19) {
         assert!((f.iter().sum::<f64>() - flat).abs() < 1e-12);
@@ -213,4 +213,38 @@ fn a_flux_matched_network_reads_the_ports_shape() {
         ..TrainingSettings::default()
     };
     assert!(train_network(&frames, &absolute, &settings, |_| ()).is_err());
+}
+
+/// Frames with photon noise are the noise-free frames drawn as Poisson counts of `photons x I_n`
+/// over `photons`: whole counts, the noise-free frame's mean, its variance `I_n / photons`
+/// (within 5 standard errors over 2,000 frames), the same draw for the same seed; and a photon
+/// count <= 0 is refused.
+#[test]
+fn noisy_frames_are_poisson_counts_of_the_noise_free_ones() {
+    use lantern_model::PortFlux;
+    let model = paper_model();
+    let photons = 50.0;
+    let frames = 2000;
+    let clean = FrameSet::simulate_reading(&model, frames, 1.0, 5, PortFlux::Absolute, None).unwrap();
+    let noisy = FrameSet::simulate_reading(&model, frames, 1.0, 5, PortFlux::Absolute, Some(photons)).unwrap();
+    assert_eq!(clean.coefficients, noisy.coefficients, "the same draw of aberrations");
+    let counts: Vec<f64> = noisy.intensities.iter().map(|v| v * photons).collect();
+    assert!(counts.iter().all(|c| (c - c.round()).abs() < 1e-9 && *c >= 0.0));
+    // Standardised residuals (y - I) / sqrt(I / photons): mean 0 and variance 1 for Poisson
+    // counts (ports of a mean count of 1 or more, where the sample variance is steady).
+    let z: Vec<f64> = clean
+        .intensities
+        .iter()
+        .zip(&noisy.intensities)
+        .filter(|(i, _)| **i * photons >= 1.0)
+        .map(|(i, y)| (y - i) / (i / photons).sqrt())
+        .collect();
+    let n = z.len() as f64;
+    let mean = z.iter().sum::<f64>() / n;
+    let variance = z.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    assert!(mean.abs() < 5.0 / n.sqrt(), "mean {mean}");
+    assert!((variance - 1.0).abs() < 5.0 * (3.0 / n).sqrt(), "variance {variance}");
+    let again = FrameSet::simulate_reading(&model, frames, 1.0, 5, PortFlux::Absolute, Some(photons)).unwrap();
+    assert_eq!(again.intensities, noisy.intensities);
+    assert!(FrameSet::simulate_reading(&model, 10, 1.0, 5, PortFlux::Absolute, Some(0.0)).is_err());
 }

@@ -58,6 +58,12 @@ pub struct TrainArgs {
     /// loop feeds its reconstructors (the network then scales any frame so before reading it).
     #[arg(long)]
     pub flux_matched: bool,
+    /// Photon noise on the training and test frames: Poisson counts of this many photons a frame
+    /// into the focal plane, as `lantern loop --lantern-photons` puts on the ports (default: noise
+    /// free, as the paper). A network trained noise free reads low-flux ports far from its
+    /// training set.
+    #[arg(long)]
+    pub photons: Option<f64>,
 }
 
 /// A trained network and how it did.
@@ -81,9 +87,10 @@ pub fn train(model: &LanternModel, args: &TrainArgs) -> Result<Trained, CliError
     } else {
         PortFlux::Absolute
     };
-    let train_frames = FrameSet::simulate_reading(model, args.samples, args.max_rms_rad, train_seed, flux)?;
-    let test_seed = stream_seed(args.seed, "nn test frames");
-    let test_frames = FrameSet::simulate_reading(model, args.test_samples, args.max_rms_rad, test_seed, flux)?;
+    let simulate =
+        |samples, seed| FrameSet::simulate_reading(model, samples, args.max_rms_rad, seed, flux, args.photons);
+    let train_frames = simulate(args.samples, train_seed)?;
+    let test_frames = simulate(args.test_samples, stream_seed(args.seed, "nn test frames"))?;
     let settings = TrainingSettings {
         hidden: args.hidden.clone(),
         epochs: args.epochs,

@@ -51,6 +51,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             // The BPM lantern's network drives the closed-loop stage, which feeds it the ports
             // scaled to the flat flux: it is trained on them so.
             flux_matched: label == "BPM",
+            // The paper's loop is noise free.
+            photons: None,
         };
         let trained = train(&model, &training)?;
         let m = model.n_modes() as f64;
