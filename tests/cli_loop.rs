@@ -29,6 +29,11 @@ nolls = [4]
 rad = [0.3]
 "#;
 
+/// A run's `summary.json`.
+fn summary_of(out: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
+}
+
 fn succeeds(out: std::process::Output) -> String {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     String::from_utf8_lossy(&out.stdout).into_owned()
@@ -96,8 +101,7 @@ fn loop_runs_with_the_command_lines_overrides() {
         "40",
     ]));
     assert!(printed.contains("eventual Strehl"), "{printed}");
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary = summary_of(&out);
     let runs = summary["runs"].as_array().unwrap();
     assert_eq!(runs.len(), 8, "4 configurations at 2 D/r0");
     for r in runs {
@@ -118,9 +122,7 @@ fn loop_runs_with_the_command_lines_overrides() {
     // The gradient solve starts from the linear reading by default, whether a network is given or
     // not; `lantern.gradient_start = "network"` starts it from the network's, and needs one.
     let gradient_strehl = |out: &std::path::Path| -> Vec<f64> {
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-        summary["runs"]
+        summary_of(out)["runs"]
             .as_array()
             .unwrap()
             .iter()
@@ -179,11 +181,7 @@ fn loop_runs_with_the_command_lines_overrides() {
     );
 
     // `--sensitivity` adds the perturbed pyramid alone to a one-seed run, which otherwise has none.
-    let sensitivity_of = |out: &std::path::Path| -> serde_json::Value {
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
-        summary["matrix"]["loop_sensitivity"].clone()
-    };
+    let sensitivity_of = |out: &std::path::Path| summary_of(out)["matrix"]["loop_sensitivity"].clone();
     assert_eq!(sensitivity_of(&out), serde_json::json!([]), "measured only when asked");
     let with_sensitivity = dir.join("with-sensitivity");
     succeeds(lantern(&[
@@ -303,8 +301,7 @@ fn the_loop_does_not_depend_on_the_thread_count() {
             "3",
         ];
         succeeds(common::lantern_with_env(&args, &[("RAYON_NUM_THREADS", Some(threads))]));
-        let summary: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+        let summary = summary_of(&out);
         // Every run's eventual Strehl to the last bit (strehl.csv rounds to 6 decimals).
         let eventual: Vec<f64> = summary["runs"]
             .as_array()
@@ -398,8 +395,7 @@ fn seeds_and_photon_levels_run_the_whole_matrix() {
         assert!((difference - (eventual(lin) - eventual(single))).abs() < 1e-5, "{r:?}");
         below += usize::from(difference < -0.005);
     }
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary = summary_of(&out);
     assert_eq!(summary["matrix"]["runs"], 8);
     assert_eq!(summary["matrix"]["below_single"], below);
     // The loop's sensitivity: the RMS over seeds of the perturbed pyramid alone minus the pyramid
@@ -507,8 +503,7 @@ fn a_truth_lantern_that_is_not_the_model_is_set_aside_or_refused() {
         ])
     };
     succeeds(run(&other));
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let summary = summary_of(&out);
     assert!(
         summary["scenario"]["lantern"]["truth_model"]
             .as_str()

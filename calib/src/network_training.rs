@@ -12,11 +12,12 @@ use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::{Device, Tensor, TensorData};
 use lantern_model::port_flux::scale_to_flux;
+use lantern_model::shot_noise::draw_photon_counts;
 use lantern_model::{LanternModel, ModelError, PortFlux, Reconstructor, Result};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand::seq::SliceRandom;
-use rand_distr::{Distribution, Poisson, Uniform};
+use rand_distr::{Distribution, Uniform};
 
 use crate::neural_network::{DenseLayer, NeuralReconstructor, standardise};
 use crate::paper_draw::paper_draw;
@@ -56,15 +57,7 @@ impl FrameSet {
         if let Some(photons) = photons {
             lantern_model::error::require_positive("photons", photons)?;
             let mut rng = StdRng::seed_from_u64(crate::stream_seed(seed, "photon noise"));
-            for v in intensities.iter_mut() {
-                let mean = photons * v.max(0.0);
-                let counts = if mean > 0.0 {
-                    Poisson::new(mean).map_or(0.0, |law| law.sample(&mut rng))
-                } else {
-                    0.0
-                };
-                *v = counts / photons;
-            }
+            draw_photon_counts(&mut intensities, photons, &mut rng);
         }
         let matched_flux = flux
             .is_matched()

@@ -2,10 +2,11 @@
 //! `photons` per unit intensity (Poisson, `y = counts / photons`), then Gaussian read noise of
 //! standard deviation `read_noise` times the mean intensity. Seeded.
 
+use lantern_model::shot_noise::draw_photon_counts;
 use lantern_model::{LanternModel, ModelError};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
-use rand_distr::{Distribution, Poisson, StandardNormal};
+use rand_distr::{Distribution, StandardNormal};
 
 use crate::error::Result;
 
@@ -42,11 +43,7 @@ pub fn simulate_intensities(lantern: &LanternModel, commands: &[f64], noise: Ben
 pub(crate) fn add_bench_noise(y: &mut [f64], read_noise: f64, photons: Option<f64>, rng: &mut StdRng) -> Result<()> {
     require_noise(read_noise, photons)?;
     if let Some(photons) = photons {
-        for v in y.iter_mut() {
-            let mean = (v.max(0.0) * photons).max(f64::MIN_POSITIVE);
-            let counts: f64 = Poisson::new(mean).map(|d| d.sample(rng)).unwrap_or(0.0);
-            *v = counts / photons;
-        }
+        draw_photon_counts(y, photons, rng);
     }
     let sigma = read_noise * y.iter().sum::<f64>() / y.len() as f64;
     for v in y.iter_mut() {

@@ -21,12 +21,12 @@
 use lantern_model::dense::{Regularisation, regularised_pseudo_inverse};
 use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
 use lantern_model::port_flux::{match_jacobian_to_flux, scale_to_flux};
+use lantern_model::shot_noise::draw_photon_counts;
 use lantern_model::zernike::ZernikeBasis;
 use lantern_model::{Grid, LanternModel, PortFlux};
 use num_complex::Complex64 as C64;
 use rand::SeedableRng;
 use rand::rngs::StdRng;
-use rand_distr::{Distribution, Poisson};
 
 use crate::closed_loop::rms_difference;
 use crate::error::{LoopError, Result};
@@ -283,15 +283,7 @@ impl LanternWfs {
     pub fn measure(&self, pupil_field: &[C64], generator: Option<&mut StdRng>) -> Vec<f64> {
         let mut y = self.intensities(pupil_field);
         if let (Some((photons, _)), Some(rng)) = (self.photon_noise, generator) {
-            for v in &mut y {
-                let mean = photons * v.max(0.0);
-                let count = if mean > 0.0 {
-                    Poisson::new(mean).map_or(0.0, |law| law.sample(rng))
-                } else {
-                    0.0
-                };
-                *v = count / photons;
-            }
+            draw_photon_counts(&mut y, photons, rng);
         }
         y
     }

@@ -30,6 +30,7 @@ pub mod port_kernels;
 pub mod propagation;
 pub mod psf;
 pub mod reconstructor;
+pub mod shot_noise;
 pub mod simd;
 pub mod sincos;
 pub mod toml_errors;
