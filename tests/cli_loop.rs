@@ -520,3 +520,99 @@ fn a_truth_lantern_that_is_not_the_model_is_set_aside_or_refused() {
     assert_refused(&run(&coarse), &["truth lantern", "same ports and aperture"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// `--photon-share`: one photon budget split between the sensors. At a finite level the pyramid
+/// counts photons too, the whole budget alone and the rest beside the lantern (summary.json says
+/// how many), so its runs differ from the noise-free level's; a share outside (0, 1) is refused.
+#[test]
+fn a_shared_photon_budget_puts_photon_noise_on_the_pyramid() {
+    let dir = scratch("loop-budget");
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let out = dir.join("out");
+    let run = |share: &str| {
+        lantern(&[
+            "loop",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--configs",
+            "single,linear",
+            "--frames",
+            "30",
+            "--seeds",
+            "1",
+            "--lantern-photons",
+            "200,inf",
+            "--photon-share",
+            share,
+        ])
+    };
+    let printed = succeeds(run("0.25"));
+    assert!(
+        printed.contains("one photon budget of 800 a frame: the lantern 200, the pyramid 600 beside it and 800 alone"),
+        "{printed}"
+    );
+    let summary = summary_of(&out);
+    let runs = summary["runs"].as_array().unwrap();
+    let pyramid_photons = |config: &str, level: serde_json::Value| {
+        let run = runs
+            .iter()
+            .find(|r| r["config"] == config && r["lantern_photons"] == level)
+            .unwrap();
+        (run["pyramid_photons"].clone(), run["eventual_strehl"].as_f64().unwrap())
+    };
+    let (alone, noisy) = pyramid_photons("single", serde_json::json!(200.0));
+    let (beside, _) = pyramid_photons("linear", serde_json::json!(200.0));
+    let (clean_photons, clean) = pyramid_photons("single", serde_json::Value::Null);
+    assert_eq!((alone, beside), (serde_json::json!(800.0), serde_json::json!(600.0)));
+    assert_eq!(clean_photons, serde_json::Value::Null);
+    assert_ne!(
+        noisy, clean,
+        "the pyramid alone at 800 photons is not the noise-free one"
+    );
+    assert_eq!(summary["scenario"]["lantern"]["photon_share"], 0.25);
+    assert_refused(&run("1"), &["photon_share", "(0, 1)"]);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `lantern.gradient_noise_stop`: with photon noise the gradient solve stops where the ports are
+/// explained to within it, so the gradient loop ends elsewhere than the one solved to
+/// convergence; noise free the two are the same run.
+#[test]
+fn the_gradient_noise_stop_acts_only_on_noisy_ports() {
+    let dir = scratch("loop-noise-stop");
+    let eventual = |stop: bool, photons: &str| {
+        let config = dir.join(format!("small-{stop}.toml"));
+        let text = SMALL.replace("[lantern]\n", &format!("[lantern]\ngradient_noise_stop = {stop}\n"));
+        std::fs::write(&config, text).unwrap();
+        let out = dir.join(format!("out-{stop}-{photons}"));
+        succeeds(lantern(&[
+            "loop",
+            "--config",
+            config.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--configs",
+            "single,gradient",
+            "--frames",
+            "40",
+            "--lantern-photons",
+            photons,
+        ]));
+        let summary = summary_of(&out);
+        let run = summary["runs"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["config"] == "gradient")
+            .unwrap()
+            .clone();
+        assert_eq!(summary["scenario"]["lantern"]["gradient_noise_stop"], stop);
+        run["eventual_strehl"].as_f64().unwrap()
+    };
+    assert_eq!(eventual(true, "inf"), eventual(false, "inf"));
+    assert_ne!(eventual(true, "50"), eventual(false, "50"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -62,6 +62,62 @@ fn gradient_retrieval_recovers_random_aberrations_to_1e8() {
     }
 }
 
+/// Photon noise given (`noise_photons`): the solve stops at the first iterate whose misfit is
+/// the noise's own, `sum_n d_n / (2 P)`, which is what the true coefficients' misfit is on
+/// average over Poisson draws (checked here on 400 draws, to 5 %); the solve to convergence goes
+/// on and fits the noise (a lower misfit, more iterations).
+#[test]
+fn gradient_retrieval_stops_where_the_photon_noise_explains_the_ports() {
+    use lantern_model::gradient_retrieval::Stop;
+    use lantern_model::shot_noise::draw_photon_counts;
+    let model = paper_model();
+    let photons = 200.0;
+    let settings = |noise_photons| GradientSettings {
+        extra_starts: 0,
+        twin_image: false,
+        noise_photons,
+        ..GradientSettings::default()
+    };
+    let at_noise = GradientRetrieval::new(&model, settings(Some(photons)), None);
+    let converged = GradientRetrieval::new(&model, settings(None), None);
+    let weights = vec![1.0; 19];
+    let mut rng = StdRng::seed_from_u64(8);
+    let (mut truth_misfit, mut threshold, mut stopped) = (0.0, 0.0, 0);
+    let frames = 400;
+    for k in 0..frames {
+        let c = draw(&mut rng, 9, 0.5);
+        let clean = model.intensities(&c);
+        let mut y = clean.clone();
+        draw_photon_counts(&mut y, photons, &mut rng);
+        let noise_misfit = 0.5 * y.iter().sum::<f64>() / photons;
+        truth_misfit += 0.5 * clean.iter().zip(&y).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+        threshold += noise_misfit;
+        if k % 20 != 0 {
+            continue;
+        }
+        // From flat, on a tenth of the frames.
+        let flat = vec![0.0; 9];
+        let a = at_noise.solve_reported(&flat, &y, &weights);
+        let b = converged.solve_reported(&flat, &y, &weights);
+        assert!(a.misfit < noise_misfit, "frame {k}: {:e} vs {noise_misfit:e}", a.misfit);
+        if a.iterations > 0 {
+            assert_eq!(a.stop, Stop::WithinNoise, "frame {k}");
+            stopped += 1;
+        }
+        assert!(
+            b.misfit < a.misfit,
+            "frame {k}: the converged solve fits the noise further"
+        );
+        assert!(b.iterations > a.iterations, "frame {k}");
+    }
+    assert!(stopped > 0, "some frame's flat start does not explain its ports");
+    let ratio = truth_misfit / threshold;
+    assert!(
+        (0.95..1.05).contains(&ratio),
+        "the truth's mean misfit over the threshold: {ratio}"
+    );
+}
+
 /// Ports that no coefficients explain (a 2 % pattern the modes cannot make, as a residual's halo
 /// or noise leaves), read absolute and flux-matched: the solver stops at the minimum by its
 /// relative test, in fewer iterations than the run to the end (the test off, until the steps

@@ -34,11 +34,17 @@
 //! only switch the lantern off. Each reconstructor then compares them with the model scaled alike
 //! (flux-matched, `lantern_model::port_flux`), so the sensed modes' own change of the total flux
 //! is no bias either.
+//!
+//! Photon noise: the lantern's ports count its photons ([`LanternWfs::with_photon_noise`]); with
+//! a budget shared between the sensors ([`AoSystem::with_photon_budget`]) the pyramid's detector
+//! counts the rest, or all of it when the pyramid closes the loop alone.
 
 use std::time::Instant;
 
 use lantern_model::Reconstructor;
 use num_complex::Complex64 as C64;
+use rand::SeedableRng;
+use rand::rngs::StdRng;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, parameter_error, require_positive};
@@ -46,6 +52,7 @@ use crate::flux_guard::{FLUX_WINDOW_FRAMES, FluxGuard};
 use crate::integrator::LeakyIntegrator;
 use crate::lantern_wfs::LanternWfs;
 use crate::modal_dm::ModalDm;
+use crate::photon_budget::PhotonBudget;
 use crate::pupil::Pupil;
 use crate::pyramid::ModulatedPyramid;
 use crate::pyramid_calibration::PyramidReconstructor;
@@ -168,6 +175,9 @@ pub struct AoSystem {
     /// the sensing pyramid itself; another, a model of it that is not exact
     /// ([`AoSystem::with_reference_pyramid`]).
     pub reference_pyramid: Option<ModulatedPyramid>,
+    /// Photon noise on the pyramid's detector from a budget shared with the lantern, and the
+    /// seed of its draws ([`AoSystem::with_photon_budget`]); `None`: the pyramid noise free.
+    pub pyramid_photons: Option<(PhotonBudget, u64)>,
 }
 
 /// Which sensors close the loop.
@@ -241,6 +251,8 @@ impl StageTimes {
 pub struct LoopRun {
     /// Strehl at the lantern's entrance, per frame.
     pub strehl: Vec<f64>,
+    /// Photons a frame on the pyramid's detector (`None`: noise free).
+    pub pyramid_photons: Option<f64>,
     /// Frames on which the lantern path was applied.
     pub lantern_frames: usize,
     /// Mean over the lantern's frames (from `lantern_start_frame`, trusted or not) of the misfit
@@ -319,7 +331,24 @@ impl AoSystem {
             lantern,
             ncpa,
             reference_pyramid: None,
+            pyramid_photons: None,
         })
+    }
+
+    /// Counts photons on the pyramid's detector from `budget` (drawn from `seed`, the same
+    /// stream for every run): the whole budget when the pyramid is alone, the rest after the
+    /// lantern's share beside it. The lantern's own noise is its [`LanternWfs`]'s, which must
+    /// count the budget's lantern photons.
+    pub fn with_photon_budget(mut self, budget: PhotonBudget, seed: u64) -> Result<Self> {
+        if self.lantern.photons() != Some(budget.lantern_photons) {
+            return Err(mismatch(format!(
+                "the photon budget gives the lantern {} photons a frame, the lantern counts {:?}",
+                budget.lantern_photons,
+                self.lantern.photons()
+            )));
+        }
+        self.pyramid_photons = Some((budget, seed));
+        Ok(self)
     }
 
     /// Computes the pyramid's reference through `pyramid` (a model of the sensing pyramid, on the
@@ -375,8 +404,13 @@ impl AoSystem {
         let (mut turbulence, mut mirror) = (vec![0.0; pixels], vec![0.0; pixels]);
         let mut residual = vec![0.0; pixels];
         let mut field = vec![C64::default(); pixels];
+        let beside_lantern = matches!(config, Configuration::Multi(_));
+        let mut pyramid_noise = self
+            .pyramid_photons
+            .map(|(budget, seed)| (budget.pyramid_photons(beside_lantern), StdRng::seed_from_u64(seed)));
         let mut run = LoopRun {
             strehl: Vec::with_capacity(control.frames),
+            pyramid_photons: pyramid_noise.as_ref().map(|(photons, _)| *photons),
             lantern_frames: 0,
             mean_lantern_misfit: 0.0,
             lantern_tripped_at: None,
@@ -403,7 +437,10 @@ impl AoSystem {
             }
             lap(&mut t.dm, &mut clock);
             self.pupil.field_into(&residual, &mut field);
-            let signal = self.pyramid.signal(&field);
+            let signal = match pyramid_noise.as_mut() {
+                Some((photons, rng)) => self.pyramid.signal_with_photons(&field, *photons, rng),
+                None => self.pyramid.signal(&field),
+            };
             lap(&mut t.pyramid, &mut clock);
             let mut error = self.pyramid_reconstructor.reconstruct(&signal);
             lap(&mut t.reconstruction, &mut clock);

@@ -144,6 +144,11 @@ impl LanternWfs {
         Ok(self)
     }
 
+    /// Photons a frame into the lantern's focal plane (`None`: noise free).
+    pub fn photons(&self) -> Option<f64> {
+        self.photon_noise.map(|(photons, _)| photons)
+    }
+
     /// A fresh generator of the photon draws (the same stream for every run, so configurations
     /// compare on the same noise); `None` when noise free.
     pub fn noise_generator(&self) -> Option<StdRng> {

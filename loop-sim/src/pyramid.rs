@@ -13,12 +13,16 @@
 //!
 //! Detector pixels bin the pupil images `b x b`. The signal is the detector's valid pixels (inside
 //! the four pupil footprints) divided by the total flux, minus the same for a flat wavefront.
-//! The FFTs run in single precision: intensities to about 1e-6 relative.
+//! The FFTs run in single precision: intensities to about 1e-6 relative. With a photon budget
+//! ([`ModulatedPyramid::signal_with_photons`]) each detector pixel is a Poisson count of its
+//! share of the frame's photons, normalised by the counted total.
 
 use std::sync::{Arc, Mutex};
 
+use lantern_model::shot_noise::draw_photon_counts;
 use lantern_model::transpose::transpose_block;
 use num_complex::{Complex32 as C32, Complex64 as C64};
+use rand::rngs::StdRng;
 use rayon::prelude::*;
 use rustfft::{Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
@@ -151,6 +155,9 @@ pub struct ModulatedPyramid {
     valid: Vec<usize>,
     /// Normalised flat-wavefront signal on the valid pixels.
     reference: Vec<f64>,
+    /// The flat wavefront's detector total: the light a frame brings, against which a photon
+    /// budget is counted.
+    flat_total: f64,
     scratch: Mutex<Vec<Scratch>>,
 }
 
@@ -256,10 +263,13 @@ impl ModulatedPyramid {
             detector_pixels: d,
             valid,
             reference: Vec::new(),
+            flat_total: 0.0,
             scratch: Mutex::new(Vec::new()),
         };
         let flat: Vec<C64> = pupil.amplitude.iter().map(|&a| C64::new(a, 0.0)).collect();
-        pyramid.reference = pyramid.normalised(&pyramid.detector_image(&flat));
+        let flat_image = pyramid.detector_image(&flat);
+        pyramid.flat_total = flat_image.iter().sum();
+        pyramid.reference = pyramid.normalised(&flat_image);
         Ok(pyramid)
     }
 
@@ -271,6 +281,12 @@ impl ModulatedPyramid {
     /// Number of signals (valid detector pixels).
     pub fn n_signals(&self) -> usize {
         self.valid.len()
+    }
+
+    /// The detector pixels the signal reads (flat indices of `[4, d, d]`, inside the pupil
+    /// footprints), in the signal's order.
+    pub fn valid_pixels(&self) -> &[usize] {
+        &self.valid
     }
 
     /// Detector pixels across one pupil image.
@@ -421,7 +437,24 @@ impl ModulatedPyramid {
 
     /// The sensor's signal for a pupil field: normalised valid pixels minus the flat reference.
     pub fn signal(&self, pupil_field: &[C64]) -> Vec<f64> {
-        let mut s = self.normalised(&self.detector_image(pupil_field));
+        self.signal_of(&self.detector_image(pupil_field))
+    }
+
+    /// The signal read from photon counts: each detector pixel a Poisson count of mean `photons`
+    /// times its share of the flat wavefront's light (`photons` a frame for an unaberrated
+    /// pupil), drawn from `rng` in pixel order, then normalised by the counted total as
+    /// [`Self::signal`] (a frame that counts nothing reads a zero image, the reference's
+    /// negative).
+    pub fn signal_with_photons(&self, pupil_field: &[C64], photons: f64, rng: &mut StdRng) -> Vec<f64> {
+        let mut image = self.detector_image(pupil_field);
+        image.iter_mut().for_each(|v| *v /= self.flat_total);
+        draw_photon_counts(&mut image, photons, rng);
+        self.signal_of(&image)
+    }
+
+    /// Normalised valid pixels of `image` minus the flat reference.
+    fn signal_of(&self, image: &[f64]) -> Vec<f64> {
+        let mut s = self.normalised(image);
         s.iter_mut().zip(&self.reference).for_each(|(v, r)| *v -= r);
         s
     }

@@ -115,6 +115,16 @@ pub struct LanternSpec {
     pub normalise_flux: bool,
     /// Where the `gradient` configuration's local solve starts each frame.
     pub gradient_start: GradientStart,
+    /// With `photons`, the `gradient` configuration's solve stops at the first iterate that
+    /// explains the ports to within their Poisson noise (the discrepancy principle,
+    /// `lantern_model::GradientSettings::noise_photons`) instead of fitting the noise (the
+    /// default); false: it solves to convergence whatever the flux.
+    pub gradient_noise_stop: bool,
+    /// The lantern's share, in (0, 1), of one photon budget split with the pyramid
+    /// ([`crate::PhotonBudget`]): with `photons` set, the pyramid's detector counts photons too,
+    /// `photons (1 - s) / s` a frame beside the lantern and the whole `photons / s` alone; none:
+    /// the pyramid noise free (the paper).
+    pub photon_share: Option<f64>,
 }
 
 /// The warm start of the loop's gradient solve (a local Levenberg-Marquardt fit of the model to
@@ -142,6 +152,8 @@ impl Default for LanternSpec {
             photons: None,
             normalise_flux: true,
             gradient_start: GradientStart::Linear,
+            gradient_noise_stop: true,
+            photon_share: None,
         }
     }
 }
@@ -250,6 +262,9 @@ impl Scenario {
         }
         if let Some(photons) = self.lantern.photons {
             require_positive("lantern", "photons", photons, "photons per frame > 0")?;
+        }
+        if let Some(share) = self.lantern.photon_share {
+            crate::PhotonBudget::new(self.lantern.photons.unwrap_or(1.0), share)?;
         }
         Ok(())
     }

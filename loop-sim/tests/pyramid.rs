@@ -145,3 +145,46 @@ fn refuses_bad_parameters() {
         assert!(message.contains("pyramid"), "{message}");
     }
 }
+
+/// Photon counts on the detector: the signal's error against the noise-free one has the Poisson
+/// variance of each pixel's count over the photons (`sum_i p_i (1 - p_i) / P` in all, `p_i` the
+/// pixel's share of the light), so it falls as `1 / sqrt(P)`; the same seed draws the same frame.
+#[test]
+fn photon_counts_scatter_the_signal_by_their_poisson_variance() {
+    use rand::SeedableRng;
+    use rand::rngs::StdRng;
+    let pupil = pupil(48);
+    let pyramid = ModulatedPyramid::new(&pupil, PyramidSpec::default()).unwrap();
+    let field = tilted(&pupil, 0.7);
+    let clean = pyramid.signal(&field);
+    let image = pyramid.detector_image(&field);
+    let flat: Vec<C64> = pupil.amplitude.iter().map(|&a| C64::new(a, 0.0)).collect();
+    let light: f64 = pyramid.detector_image(&flat).iter().sum();
+    // The share of the light of each detector pixel the signal reads.
+    let valid_shares: Vec<f64> = pyramid.valid_pixels().iter().map(|&i| image[i] / light).collect();
+    assert_eq!(valid_shares.len(), pyramid.n_signals());
+    let mut rms_at = Vec::new();
+    for photons in [1e4, 1e6] {
+        let (mut squared, draws) = (0.0, 20);
+        let mut rng = StdRng::seed_from_u64(3);
+        for _ in 0..draws {
+            let noisy = pyramid.signal_with_photons(&field, photons, &mut rng);
+            squared += noisy.iter().zip(&clean).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
+        }
+        let measured = squared / draws as f64;
+        // The counted total normalises the frame, so a pixel's error is its count's minus its
+        // share of the total's: variance p (1 - p) / P. Only the valid pixels are read.
+        let expected: f64 = valid_shares.iter().map(|p| p * (1.0 - p)).sum::<f64>() / photons;
+        let ratio = measured / expected;
+        assert!(
+            (0.9..1.1).contains(&ratio),
+            "{photons} photons: {measured:.3e} vs {expected:.3e}"
+        );
+        rms_at.push(measured.sqrt());
+    }
+    let fall = rms_at[0] / rms_at[1];
+    assert!((9.0..11.0).contains(&fall), "the error falls as 1/sqrt(P): {fall}");
+    let once = |seed| pyramid.signal_with_photons(&field, 1e3, &mut StdRng::seed_from_u64(seed));
+    assert_eq!(once(5), once(5));
+    assert_ne!(once(5), once(6));
+}

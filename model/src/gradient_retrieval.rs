@@ -9,6 +9,12 @@
 //!
 //! With [`PortFlux::Matched`] the model is compared at the measured total flux
 //! ([`crate::port_flux`]): the misfit of the ports' shape, blind to a drop of every port alike.
+//!
+//! With the ports' photon noise given ([`GradientSettings::noise_photons`]) the solve stops at the
+//! first iterate that explains the ports to within that noise (Morozov's discrepancy principle,
+//! Morozov 1966; Engl, Hanke & Neubauer 1996, ch. 4.3): beyond it a least-squares step fits the
+//! noise, and from a start that is linear in the ports (the loop's) the estimate stays where the
+//! noise cannot tell it from the data.
 
 use faer::linalg::solvers::Solve as _;
 use faer::{Mat, Side};
@@ -52,6 +58,12 @@ pub struct GradientSettings {
     pub weighting: Weighting,
     /// Absolute intensities, or their shape at the measured total flux.
     pub flux: PortFlux,
+    /// Photons `P` a frame behind the ports, read as counts over `P` (Poisson variance `d_n / P`
+    /// a port): an iterate whose misfit is at most the noise's own, `sum_n w_n d_n / (2 P)` (the
+    /// truth's expected misfit), stops the solve ([`Stop::WithinNoise`]); `None`: noise free.
+    /// The variance is read from the measured ports as given, so ports scaled to a flux read it
+    /// as if the scale were 1.
+    pub noise_photons: Option<f64>,
 }
 
 impl Default for GradientSettings {
@@ -66,6 +78,7 @@ impl Default for GradientSettings {
             seed: 1,
             weighting: Weighting::Uniform,
             flux: PortFlux::Absolute,
+            noise_photons: None,
         }
     }
 }
@@ -116,6 +129,9 @@ pub enum Stop {
     Stalled,
     /// `max_iterations` ran out.
     MaxIterations,
+    /// The misfit fell to the photon noise's own ([`GradientSettings::noise_photons`]): the
+    /// model explains the ports as well as the noise lets anything explain them.
+    WithinNoise,
 }
 
 /// A solve from one start.
@@ -165,7 +181,7 @@ impl<'a> GradientRetrieval<'a> {
     /// better one.
     fn solve_with_twin(&self, start: &[f64], measured: &[f64], weights: &[f64]) -> (Vec<f64>, f64) {
         let (c, chi) = self.solve_from(start, measured, weights);
-        if chi < self.settings.tolerance || !self.settings.twin_image {
+        if self.explains(chi, measured, weights) || !self.settings.twin_image {
             return (c, chi);
         }
         let twin: Vec<f64> = c
@@ -175,6 +191,20 @@ impl<'a> GradientRetrieval<'a> {
             .collect();
         let (t, chi_t) = self.solve_from(&twin, measured, weights);
         if chi_t < chi { (t, chi_t) } else { (c, chi) }
+    }
+
+    /// The misfit below which the ports are explained: `tolerance`, or the photon noise's own
+    /// misfit where it is larger.
+    fn explained_below(&self, measured: &[f64], weights: &[f64]) -> f64 {
+        let noise = self.settings.noise_photons.map_or(0.0, |photons| {
+            0.5 * measured.iter().zip(weights).map(|(d, w)| w * d.max(0.0)).sum::<f64>() / photons
+        });
+        self.settings.tolerance.max(noise)
+    }
+
+    /// Whether a misfit `chi` explains `measured` ([`Self::explained_below`]).
+    fn explains(&self, chi: f64, measured: &[f64], weights: &[f64]) -> bool {
+        chi < self.explained_below(measured, weights)
     }
 
     fn weights(&self, measured: &[f64]) -> Vec<f64> {
@@ -216,9 +246,14 @@ impl<'a> GradientRetrieval<'a> {
         let mut y_trial = vec![0.0; n];
         let mut stop = Stop::MaxIterations;
         let mut iterations = 0;
+        let noise_misfit = self.explained_below(measured, weights);
         for _ in 0..self.settings.max_iterations {
             if chi < self.settings.tolerance {
                 stop = Stop::Explained;
+                break;
+            }
+            if chi < noise_misfit {
+                stop = Stop::WithinNoise;
                 break;
             }
             let gradient: Vec<f64> = (0..m)
@@ -266,6 +301,8 @@ impl<'a> GradientRetrieval<'a> {
         }
         if stop == Stop::MaxIterations && chi < self.settings.tolerance {
             stop = Stop::Explained;
+        } else if stop == Stop::MaxIterations && chi < noise_misfit {
+            stop = Stop::WithinNoise;
         }
         Solve {
             coefficients: c,
@@ -298,7 +335,7 @@ impl Reconstructor for GradientRetrieval<'_> {
         let (mut best, mut best_chi) = self.solve_with_twin(&warm, intensities, &weights);
         let mut rng = StdRng::seed_from_u64(self.settings.seed);
         for _ in 0..self.settings.extra_starts {
-            if best_chi < self.settings.tolerance {
+            if self.explains(best_chi, intensities, &weights) {
                 break;
             }
             let draw: Vec<f64> = (0..m).map(|_| StandardNormal.sample(&mut rng)).collect();

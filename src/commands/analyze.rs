@@ -108,6 +108,10 @@ pub struct Methods<'a> {
     /// How the linear and gradient reconstructors read the ports (Gerchberg-Saxton's iterations
     /// do not depend on their total flux; a network reads them as it was trained).
     pub flux: PortFlux,
+    /// Photons a frame behind the ports, where the gradient solver stops once it explains them
+    /// to within their Poisson noise ([`GradientSettings::noise_photons`]); `None`: it solves to
+    /// convergence.
+    pub noise_photons: Option<f64>,
 }
 
 /// Calls `f` with every reconstructor calibrated on `model` and reading the ports as
@@ -125,6 +129,7 @@ pub fn with_reconstructors<T>(
         twin_image: methods.twin_image,
         seed: methods.seed,
         flux: methods.flux,
+        noise_photons: methods.noise_photons,
         ..GradientSettings::default()
     };
     let warm_start: &dyn Reconstructor = match methods.network {
@@ -273,6 +278,7 @@ pub fn linearity(
         gradient_from_network: true,
         gs: args.methods.gs,
         flux: PortFlux::Absolute,
+        noise_photons: None,
     };
     with_reconstructors(model, methods, |reconstructors| {
         for method in reconstructors {
@@ -346,6 +352,7 @@ pub fn run(command: &AnalyzeCommand) -> Result<(), CliError> {
         gradient_from_network: true,
         gs: args.methods.gs,
         flux: PortFlux::Absolute,
+        noise_photons: None,
     };
     let study = mixed_study(&model, args.samples, args.max_rms_rad, args.bins, methods)?;
     std::fs::create_dir_all(&args.out).map_err(|e| CliError::io(&args.out, e))?;

@@ -13,7 +13,9 @@ use lantern_loop::pupil::Pupil;
 use lantern_loop::pyramid::ModulatedPyramid;
 use lantern_loop::pyramid_calibration::PyramidReconstructor;
 use lantern_loop::turbulence::InfinitePhaseScreen;
-use lantern_loop::{AoSystem, Configuration, GradientStart, Latency, LoopRun, Scenario, StageTimes, eventual_strehl};
+use lantern_loop::{
+    AoSystem, Configuration, GradientStart, Latency, LoopRun, PhotonBudget, Scenario, StageTimes, eventual_strehl,
+};
 use lantern_model::model_file::load_model;
 use lantern_model::{Injection, LanternModel, PortFlux, Reconstructor};
 use rayon::prelude::*;
@@ -70,6 +72,11 @@ pub struct LoopArgs {
     /// for noise free (e.g. `inf,1000,200,50`; default: the scenario's, noise free).
     #[arg(long, value_delimiter = ',', value_parser = parse_photons)]
     pub lantern_photons: Option<Vec<PhotonLevel>>,
+    /// The lantern's share, in (0, 1), of one photon budget split with the pyramid (default: the
+    /// scenario's `lantern.photon_share`): at each finite photon level the pyramid counts photons
+    /// too, the level times (1 - share) / share beside the lantern and the level / share alone.
+    #[arg(long)]
+    pub photon_share: Option<f64>,
     /// Also run the pyramid alone with its DM's tip started 1e-6 rad away, the loop's own
     /// sensitivity (`loop_sensitivity` in summary.json): what one run cannot resolve. Always done
     /// with several seeds or photon levels.
@@ -299,6 +306,7 @@ pub fn study(
         gradient_from_network,
         gs: GsArgs::default(),
         flux,
+        noise_photons: None,
     };
     let cells: Vec<(u64, PhotonLevel)> = seeds
         .iter()
@@ -319,18 +327,23 @@ pub fn study(
         .collect();
     let frames = scenario.control.frames as u64;
     let progress = progress_bar("closed loop", frames * (jobs.len() * cells.len()) as u64);
-    with_reconstructors(lantern.model(), methods, |reconstructors| {
-        let pick =
-            |name: &str| -> Option<&dyn Reconstructor> { reconstructors.iter().copied().find(|r| r.name() == name) };
-        let mut runs = Vec::with_capacity(jobs.len() * cells.len());
-        // One system a seed and photon level (the optics shared, the lantern's draws its own);
-        // within it every D/r0 and configuration in parallel.
-        for &(seed, photons) in &cells {
+    let mut runs = Vec::with_capacity(jobs.len() * cells.len());
+    // One system a seed and photon level (the optics shared, the lantern's draws its own, the
+    // reconstructors told its photons); within it every D/r0 and configuration in parallel.
+    for &(seed, photons) in &cells {
+        let methods = Methods {
+            noise_photons: photons.filter(|_| scenario.lantern.gradient_noise_stop),
+            ..methods
+        };
+        let cell_runs = with_reconstructors(lantern.model(), methods, |reconstructors| {
+            let pick = |name: &str| -> Option<&dyn Reconstructor> {
+                reconstructors.iter().copied().find(|r| r.name() == name)
+            };
             let mut cell_lantern = lantern.clone();
             if let Some(p) = photons {
                 cell_lantern = cell_lantern.with_photon_noise(p, stream_seed(seed, "lantern photons"))?;
             }
-            let system = AoSystem::new(
+            let mut system = AoSystem::new(
                 pupil.clone(),
                 dm.clone(),
                 ModulatedPyramid::new(&pupil, scenario.pyramid)?,
@@ -338,12 +351,17 @@ pub fn study(
                 cell_lantern,
                 ncpa.clone(),
             )?;
+            if let (Some(p), Some(share)) = (photons, scenario.lantern.photon_share) {
+                let budget = PhotonBudget::new(p, share)?;
+                system = system.with_photon_budget(budget, stream_seed(seed, "pyramid photons"))?;
+            }
             let cell_runs = jobs
                 .par_iter()
                 .map(|&(d_over_r0, name)| {
                     // The pyramid alone does not see the lantern: its run at an earlier photon
-                    // level of this seed serves them all.
-                    let pyramid_alone = name == "single" || *name == perturbed_name;
+                    // level of this seed serves them all, unless the level is a budget it shares.
+                    let pyramid_alone =
+                        (name == "single" || *name == perturbed_name) && scenario.lantern.photon_share.is_none();
                     let earlier = runs.iter().find(|r: &&RunSummary| {
                         pyramid_alone && &r.config == name && r.seed == seed && r.d_over_r0 == d_over_r0
                     });
@@ -379,16 +397,17 @@ pub fn study(
                     })
                 })
                 .collect::<Result<Vec<_>, lantern_loop::LoopError>>()?;
-            runs.extend(cell_runs);
-        }
-        progress.finish_and_clear();
-        let (perturbed, runs) = runs.into_iter().partition(|r| r.config == PERTURBED_SINGLE);
-        Ok(LoopStudy {
-            runs,
-            perturbed,
-            calibration_s,
-            signals,
-        })
+            Ok(cell_runs)
+        })?;
+        runs.extend(cell_runs);
+    }
+    progress.finish_and_clear();
+    let (perturbed, runs) = runs.into_iter().partition(|r| r.config == PERTURBED_SINGLE);
+    Ok(LoopStudy {
+        runs,
+        perturbed,
+        calibration_s,
+        signals,
     })
 }
 
@@ -415,6 +434,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
                 "d_over_r0": r.d_over_r0,
                 "seed": r.seed,
                 "lantern_photons": r.lantern_photons,
+                "pyramid_photons": r.run.pyramid_photons,
                 "d_over_r0_at_sensing": scenario.turbulence.d_over_r0_at_sensing(&scenario.telescope, r.d_over_r0).ok(),
                 "eventual_strehl": eventual_strehl(&r.run.strehl),
                 "frames": r.run.strehl.len(),
@@ -577,6 +597,9 @@ pub fn scenario_with(args: &LoopArgs) -> Result<Scenario, CliError> {
     if let Some(&p) = args.lantern_photons.as_ref().and_then(|l| l.first()) {
         scenario.lantern.photons = p;
     }
+    if let Some(share) = args.photon_share {
+        scenario.lantern.photon_share = Some(share);
+    }
     if let Some(f) = args.frames {
         scenario.control.frames = f;
     }
@@ -619,6 +642,15 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
     let matrix = super::loop_matrix::summary(&written);
     if seeds.len() * photons.len() > 1 {
         println!("seed {}, lantern photons {}:", seeds[0], photons_label(photons[0]));
+    }
+    if let (Some(share), Some(p)) = (scenario.lantern.photon_share, photons[0]) {
+        let budget = PhotonBudget::new(p, share)?;
+        println!(
+            "one photon budget of {} a frame: the lantern {p}, the pyramid {} beside it and {} alone",
+            budget.total(),
+            budget.pyramid_photons(true),
+            budget.pyramid_photons(false)
+        );
     }
     for d in &scenario.turbulence.d_over_r0 {
         let row: Vec<String> = args
@@ -675,7 +707,13 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
         let rms: Vec<String> = written
             .sensitivity
             .iter()
-            .map(|(d, rms)| format!("{rms:.3} at D/r0 = {d:?}"))
+            .map(|s| match s.pyramid_photons {
+                Some(p) => format!(
+                    "{:.3} at D/r0 = {:?} (pyramid {p} photons)",
+                    s.rms_difference, s.d_over_r0
+                ),
+                None => format!("{:.3} at D/r0 = {:?}", s.rms_difference, s.d_over_r0),
+            })
             .collect();
         println!(
             "the loop's own sensitivity (the pyramid alone started 1e-6 rad away, RMS over seeds of its difference): {}; \

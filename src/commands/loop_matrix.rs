@@ -32,7 +32,10 @@ pub struct Cell {
     pub eventual: f64,
     /// The pyramid alone's (`None` when `single` was not run).
     pub single: Option<f64>,
-    /// The perturbed pyramid alone's on the same seed and D/r0 (`None` when not run).
+    /// Photons a frame on the pyramid alone's detector (`None`: noise free), which with a
+    /// shared photon budget differ by photon level.
+    pub pyramid_photons: Option<f64>,
+    /// The perturbed pyramid alone's on the same seed, photons and D/r0 (`None` when not run).
     pub single_perturbed: Option<f64>,
     pub tripped_at: Option<usize>,
     pub guard_frames: lantern_loop::GuardFrames,
@@ -48,33 +51,27 @@ impl Cell {
 /// The cells of `study`, in its runs' order.
 fn cells(study: &LoopStudy) -> Vec<Cell> {
     let eventual = |r: &super::closed_loop::RunSummary| eventual_strehl(&r.run.strehl);
+    let same_cell = |s: &super::closed_loop::RunSummary, r: &super::closed_loop::RunSummary| {
+        s.seed == r.seed && s.lantern_photons == r.lantern_photons && s.d_over_r0 == r.d_over_r0
+    };
     study
         .runs
         .iter()
         .filter(|r| r.config != "single")
-        .map(|r| Cell {
-            config: r.config.clone(),
-            seed: r.seed,
-            lantern_photons: r.lantern_photons,
-            d_over_r0: r.d_over_r0,
-            eventual: eventual(r),
-            single: study
-                .runs
-                .iter()
-                .find(|s| {
-                    s.config == "single"
-                        && s.seed == r.seed
-                        && s.lantern_photons == r.lantern_photons
-                        && s.d_over_r0 == r.d_over_r0
-                })
-                .map(eventual),
-            single_perturbed: study
-                .perturbed
-                .iter()
-                .find(|s| s.seed == r.seed && s.d_over_r0 == r.d_over_r0)
-                .map(eventual),
-            tripped_at: r.run.lantern_tripped_at,
-            guard_frames: r.run.guard_frames,
+        .map(|r| {
+            let single = study.runs.iter().find(|s| s.config == "single" && same_cell(s, r));
+            Cell {
+                config: r.config.clone(),
+                seed: r.seed,
+                lantern_photons: r.lantern_photons,
+                d_over_r0: r.d_over_r0,
+                eventual: eventual(r),
+                single: single.map(eventual),
+                pyramid_photons: single.and_then(|s| s.run.pyramid_photons),
+                single_perturbed: study.perturbed.iter().find(|s| same_cell(s, r)).map(eventual),
+                tripped_at: r.run.lantern_tripped_at,
+                guard_frames: r.run.guard_frames,
+            }
         })
         .collect()
 }
@@ -103,34 +100,50 @@ pub fn write_csv(path: &Path, matrix: &Matrix) -> Result<(), CliError> {
     std::fs::write(path, csv).map_err(|e| CliError::io(path, e))
 }
 
-/// The loop's own sensitivity at each D/r0 of `study`'s perturbed runs, in their order: the RMS
-/// over seeds of the perturbed pyramid alone's eventual Strehl minus the pyramid alone's on the
-/// same seed (each seed's run counted once, whatever the photon levels it served).
-fn sensitivity(study: &LoopStudy) -> Vec<(f64, f64)> {
+/// The loop's own sensitivity at one D/r0 and pyramid photon level.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sensitivity {
+    pub d_over_r0: f64,
+    /// Photons a frame on the pyramid alone's detector (`None`: noise free, every photon level
+    /// of the lantern alike).
+    pub pyramid_photons: Option<f64>,
+    /// RMS over the seeds of the perturbed pyramid alone's eventual Strehl minus the pyramid
+    /// alone's.
+    pub rms_difference: f64,
+}
+
+/// The loop's own sensitivity at each D/r0 and pyramid photon level of `study`'s perturbed runs,
+/// in their order: the RMS over seeds of the perturbed pyramid alone's eventual Strehl minus the
+/// pyramid alone's on the same seed and photon level (each seed's run counted once, whatever the
+/// lantern's photon levels it served).
+fn sensitivity(study: &LoopStudy) -> Vec<Sensitivity> {
     let eventual = |r: &super::closed_loop::RunSummary| eventual_strehl(&r.run.strehl);
-    let mut squares: Vec<(f64, Vec<(u64, f64)>)> = Vec::new();
+    // Per (D/r0, pyramid photons): each seed's squared difference.
+    type SeedSquares = Vec<(u64, f64)>;
+    let mut squares: Vec<((f64, Option<f64>), SeedSquares)> = Vec::new();
     for p in &study.perturbed {
-        let Some(single) = study
-            .runs
-            .iter()
-            .find(|s| s.config == "single" && s.seed == p.seed && s.d_over_r0 == p.d_over_r0)
-        else {
+        let Some(single) = study.runs.iter().find(|s| {
+            s.config == "single"
+                && s.seed == p.seed
+                && s.lantern_photons == p.lantern_photons
+                && s.d_over_r0 == p.d_over_r0
+        }) else {
             continue;
         };
         let square = (eventual(p) - eventual(single)).powi(2);
-        match squares.iter_mut().find(|(d, _)| *d == p.d_over_r0) {
+        let key = (p.d_over_r0, p.run.pyramid_photons);
+        match squares.iter_mut().find(|(k, _)| *k == key) {
             Some((_, seeds)) if seeds.iter().any(|(seed, _)| *seed == p.seed) => {}
             Some((_, seeds)) => seeds.push((p.seed, square)),
-            None => squares.push((p.d_over_r0, vec![(p.seed, square)])),
+            None => squares.push((key, vec![(p.seed, square)])),
         }
     }
     squares
         .into_iter()
-        .map(|(d, seeds)| {
-            (
-                d,
-                (seeds.iter().map(|(_, q)| q).sum::<f64>() / seeds.len() as f64).sqrt(),
-            )
+        .map(|((d_over_r0, pyramid_photons), seeds)| Sensitivity {
+            d_over_r0,
+            pyramid_photons,
+            rms_difference: (seeds.iter().map(|(_, q)| q).sum::<f64>() / seeds.len() as f64).sqrt(),
         })
         .collect()
 }
@@ -140,6 +153,8 @@ pub struct CellStats {
     pub config: String,
     pub lantern_photons: PhotonLevel,
     pub d_over_r0: f64,
+    /// The pyramid alone's photons a frame ([`Cell::pyramid_photons`]).
+    pub pyramid_photons: Option<f64>,
     pub seeds: usize,
     /// Mean over the seeds of the eventual Strehl minus the pyramid alone's.
     pub mean_difference: f64,
@@ -166,8 +181,8 @@ impl CellStats {
 pub struct Matrix {
     pub cells: Vec<Cell>,
     pub stats: Vec<CellStats>,
-    /// `(D/r0, RMS)` of [`sensitivity`].
-    pub sensitivity: Vec<(f64, f64)>,
+    /// The loop's sensitivity at each D/r0 and pyramid photon level.
+    pub sensitivity: Vec<Sensitivity>,
 }
 
 impl Matrix {
@@ -180,9 +195,13 @@ impl Matrix {
         }
     }
 
-    /// The loop's sensitivity at `d_over_r0` (`None` without perturbed runs there).
-    pub fn sensitivity_at(&self, d_over_r0: f64) -> Option<f64> {
-        self.sensitivity.iter().find(|(d, _)| *d == d_over_r0).map(|&(_, s)| s)
+    /// The loop's sensitivity at `d_over_r0` with `pyramid_photons` on the pyramid alone's
+    /// detector (`None` without perturbed runs there).
+    pub fn sensitivity_at(&self, d_over_r0: f64, pyramid_photons: Option<f64>) -> Option<f64> {
+        self.sensitivity
+            .iter()
+            .find(|s| s.d_over_r0 == d_over_r0 && s.pyramid_photons == pyramid_photons)
+            .map(|s| s.rms_difference)
     }
 }
 
@@ -213,6 +232,7 @@ fn cell_stats(cells: &[Cell]) -> Vec<CellStats> {
             config: c.config.clone(),
             lantern_photons: c.lantern_photons,
             d_over_r0: c.d_over_r0,
+            pyramid_photons: c.pyramid_photons,
             seeds: n,
             mean_difference: mean,
             standard_error,
@@ -238,7 +258,7 @@ pub fn write_cell_csv(path: &Path, matrix: &Matrix) -> Result<(), CliError> {
             s.standard_error,
             s.worst_difference,
             matrix
-                .sensitivity_at(s.d_over_r0)
+                .sensitivity_at(s.d_over_r0, s.pyramid_photons)
                 .map_or(String::new(), |v| format!("{v:.6}")),
             s.guarded_seeds,
             s.loses().map_or(String::new(), |l| l.to_string()),
@@ -259,7 +279,7 @@ pub fn summary(matrix: &Matrix) -> serde_json::Value {
         .iter()
         .filter(|c| {
             matrix
-                .sensitivity_at(c.d_over_r0)
+                .sensitivity_at(c.d_over_r0, c.pyramid_photons)
                 .is_some_and(|s| c.difference() < -(LOSS_TOLERANCE + 2.0 * s))
         })
         .count();
@@ -272,7 +292,7 @@ pub fn summary(matrix: &Matrix) -> serde_json::Value {
         "loop_sensitivity": matrix
             .sensitivity
             .iter()
-            .map(|&(d, rms)| json!({"d_over_r0": d, "rms_difference": rms}))
+            .map(|s| json!({"d_over_r0": s.d_over_r0, "pyramid_photons": s.pyramid_photons, "rms_difference": s.rms_difference}))
             .collect::<Vec<_>>(),
         "below_single_beyond_sensitivity": below_sensitivity,
         "cells": stats.len(),
@@ -336,7 +356,10 @@ pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], matrix: &Matri
             HeatPanel {
                 title: config.clone(),
                 x_label: format!("D/r0 at {:.0} nm", scenario.turbulence.r0_wavelength_m * 1e9),
-                y_label: "lantern photons / frame".into(),
+                y_label: match scenario.lantern.photon_share {
+                    Some(share) => format!("lantern photons / frame (its share {share} of the budget)"),
+                    None => "lantern photons / frame".into(),
+                },
                 columns: d_values.iter().map(|d| format!("{d}")).collect(),
                 rows: levels.iter().map(|&l| photons_label(l)).collect(),
                 values,
@@ -352,8 +375,9 @@ pub fn plot(path: &Path, scenario: &Scenario, configs: &[String], matrix: &Matri
         .map(|c| c.seed)
         .collect::<std::collections::BTreeSet<_>>()
         .len();
+    // Short enough for two panels' width: `L` and `G k` are spelled out in docs/closed-loop.md.
     let title = format!(
-        "Eventual Strehl minus the pyramid alone's, mean of {seeds} seed(s); L: below -{LOSS_TOLERANCE} by more than 2 standard errors; G k: a guard acted in k seeds"
+        "Eventual Strehl minus the pyramid alone's, mean of {seeds} seed(s); L: loses, G k: a guard in k seeds"
     );
     heat_panels(path, &title, &panels, 2, 0.01)
 }

@@ -54,7 +54,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             })
             .collect();
         let sensing = scenario.turbulence.d_over_r0_at_sensing(&scenario.telescope, d)?;
-        let sensitivity = matrix.sensitivity_at(d).unwrap_or(f64::NAN);
+        let sensitivity = matrix.sensitivity_at(d, None).unwrap_or(f64::NAN);
         summary.insert(format!("D/r0={d}/sensitivity"), json!(sensitivity));
         let sensitivity = if sensitivity >= 1e-3 {
             format!("{sensitivity:.3}")

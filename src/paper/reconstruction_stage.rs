@@ -80,6 +80,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
             gradient_from_network: true,
             gs: GsArgs::default(),
             flux: PortFlux::Absolute,
+            noise_photons: None,
         };
         let study = mixed_study(&model, ctx.recon_samples, 1.0, 10, methods)?;
         plot_mixed(&ctx.file(png), &study)?;
