@@ -574,6 +574,20 @@ fn a_shared_photon_budget_puts_photon_noise_on_the_pyramid() {
     );
     assert_eq!(summary["scenario"]["lantern"]["photon_share"], 0.25);
     assert_refused(&run("1"), &["photon_share", "(0, 1)"]);
+    let no_budget = lantern(&[
+        "loop",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--frames",
+        "30",
+        "--lantern-photons",
+        "inf",
+        "--photon-share",
+        "0.25",
+    ]);
+    assert_refused(&no_budget, &["photon_share", "finite photon level"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

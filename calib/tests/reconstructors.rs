@@ -64,8 +64,10 @@ fn gradient_retrieval_recovers_random_aberrations_to_1e8() {
 
 /// Photon noise given (`noise_photons`): the solve stops at the first iterate whose misfit is
 /// the noise's own, `sum_n d_n / (2 P)`, which is what the true coefficients' misfit is on
-/// average over Poisson draws (checked here on 400 draws, to 5 %); the solve to convergence goes
-/// on and fits the noise (a lower misfit, more iterations).
+/// average over Poisson draws (checked here on 400 draws, to 5 %; read flux-matched the truth's
+/// misfit is `1 - sum_n pi_n^2` of it, which the threshold leaves out); the iterate before it is
+/// not within it; the solve to convergence goes on (a lower misfit, more iterations). Whether
+/// stopping there helps is a property of the start and the loop, measured in docs/results.md.
 #[test]
 fn gradient_retrieval_stops_where_the_photon_noise_explains_the_ports() {
     use lantern_model::gradient_retrieval::Stop;
@@ -83,6 +85,9 @@ fn gradient_retrieval_stops_where_the_photon_noise_explains_the_ports() {
     let weights = vec![1.0; 19];
     let mut rng = StdRng::seed_from_u64(8);
     let (mut truth_misfit, mut threshold, mut stopped) = (0.0, 0.0, 0);
+    // The same ports read flux-matched: the truth's misfit against the model scaled to the
+    // measured total, and the threshold times (1 - sum_n pi_n^2), the scale's degree of freedom.
+    let (mut matched_misfit, mut matched_threshold) = (0.0, 0.0);
     let frames = 400;
     for k in 0..frames {
         let c = draw(&mut rng, 9, 0.5);
@@ -92,6 +97,15 @@ fn gradient_retrieval_stops_where_the_photon_noise_explains_the_ports() {
         let noise_misfit = 0.5 * y.iter().sum::<f64>() / photons;
         truth_misfit += 0.5 * clean.iter().zip(&y).map(|(a, b)| (a - b).powi(2)).sum::<f64>();
         threshold += noise_misfit;
+        let (measured, modelled): (f64, f64) = (y.iter().sum(), clean.iter().sum());
+        matched_misfit += 0.5
+            * clean
+                .iter()
+                .zip(&y)
+                .map(|(a, b)| (a * measured / modelled - b).powi(2))
+                .sum::<f64>();
+        let shares_squared: f64 = clean.iter().map(|v| (v / modelled).powi(2)).sum();
+        matched_threshold += noise_misfit * (1.0 - shares_squared);
         if k % 20 != 0 {
             continue;
         }
@@ -109,12 +123,30 @@ fn gradient_retrieval_stops_where_the_photon_noise_explains_the_ports() {
             "frame {k}: the converged solve fits the noise further"
         );
         assert!(b.iterations > a.iterations, "frame {k}");
+        if a.iterations > 0 {
+            // The first iterate within the noise: one iteration fewer is not.
+            let earlier = GradientRetrieval::new(
+                &model,
+                GradientSettings {
+                    max_iterations: a.iterations - 1,
+                    ..settings(Some(photons))
+                },
+                None,
+            )
+            .solve_reported(&flat, &y, &weights);
+            assert!(earlier.misfit >= noise_misfit, "frame {k}: stopped late");
+        }
     }
     assert!(stopped > 0, "some frame's flat start does not explain its ports");
     let ratio = truth_misfit / threshold;
     assert!(
         (0.95..1.05).contains(&ratio),
         "the truth's mean misfit over the threshold: {ratio}"
+    );
+    let matched = matched_misfit / matched_threshold;
+    assert!(
+        (0.95..1.05).contains(&matched),
+        "flux-matched: the truth's mean misfit over (1 - sum pi^2) of the threshold: {matched}"
     );
 }
 

@@ -335,10 +335,11 @@ impl AoSystem {
         })
     }
 
-    /// Counts photons on the pyramid's detector from `budget` (drawn from `seed`, the same
-    /// stream for every run): the whole budget when the pyramid is alone, the rest after the
-    /// lantern's share beside it. The lantern's own noise is its [`LanternWfs`]'s, which must
-    /// count the budget's lantern photons.
+    /// Counts photons on the pyramid's detector from `budget` (each run draws from a fresh
+    /// generator of `seed`; the pyramid alone and beside the lantern count different means, so
+    /// their draws are not common random numbers): the whole budget when the pyramid is alone,
+    /// the rest after the lantern's share beside it. The lantern's own noise is its
+    /// [`LanternWfs`]'s, which must count the budget's lantern photons.
     pub fn with_photon_budget(mut self, budget: PhotonBudget, seed: u64) -> Result<Self> {
         if self.lantern.photons() != Some(budget.lantern_photons) {
             return Err(mismatch(format!(

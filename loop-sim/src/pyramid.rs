@@ -441,14 +441,18 @@ impl ModulatedPyramid {
     }
 
     /// The signal read from photon counts: each detector pixel a Poisson count of mean `photons`
-    /// times its share of the flat wavefront's light (`photons` a frame for an unaberrated
-    /// pupil), drawn from `rng` in pixel order, then normalised by the counted total as
-    /// [`Self::signal`] (a frame that counts nothing reads a zero image, the reference's
-    /// negative).
+    /// times its share of the flat wavefront's detected light (`photons` counted a frame for an
+    /// unaberrated pupil; at `q = 2` the four windows hold all the light, so these are the
+    /// photons entering the pyramid), drawn from `rng` in pixel order, then normalised by the
+    /// counted total as [`Self::signal`]. A frame that counts nothing carries no measurement and
+    /// reads a zero signal (no correction), not the reference's negative.
     pub fn signal_with_photons(&self, pupil_field: &[C64], photons: f64, rng: &mut StdRng) -> Vec<f64> {
         let mut image = self.detector_image(pupil_field);
         image.iter_mut().for_each(|v| *v /= self.flat_total);
         draw_photon_counts(&mut image, photons, rng);
+        if image.iter().all(|&v| v == 0.0) {
+            return vec![0.0; self.valid.len()];
+        }
         self.signal_of(&image)
     }
 

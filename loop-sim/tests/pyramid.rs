@@ -148,7 +148,10 @@ fn refuses_bad_parameters() {
 
 /// Photon counts on the detector: the signal's error against the noise-free one has the Poisson
 /// variance of each pixel's count over the photons (`sum_i p_i (1 - p_i) / P` in all, `p_i` the
-/// pixel's share of the light), so it falls as `1 / sqrt(P)`; the same seed draws the same frame.
+/// pixel's share of the light; the frame's detected light is the flat frame's at q = 2), so it
+/// falls as `1 / sqrt(P)`; the valid pixels' summed signal has the binomial variance that
+/// normalising by the counted total leaves (`q (1 - q) / P`, against `q / P` for a fixed total);
+/// the same seed draws the same frame.
 #[test]
 fn photon_counts_scatter_the_signal_by_their_poisson_variance() {
     use rand::SeedableRng;
@@ -184,6 +187,25 @@ fn photon_counts_scatter_the_signal_by_their_poisson_variance() {
     }
     let fall = rms_at[0] / rms_at[1];
     assert!((9.0..11.0).contains(&fall), "the error falls as 1/sqrt(P): {fall}");
+    // Normalised by the counted total, the valid pixels' summed signal is a binomial share of
+    // the counts: variance q (1 - q) / P with q the valid pixels' share of the light (q / P if
+    // a fixed total normalised it).
+    let q: f64 = valid_shares.iter().sum();
+    let clean_sum: f64 = clean.iter().sum();
+    let (photons, draws) = (1e4, 1600);
+    let mut rng = StdRng::seed_from_u64(11);
+    let variance = (0..draws)
+        .map(|_| {
+            let noisy: f64 = pyramid.signal_with_photons(&field, photons, &mut rng).iter().sum();
+            (noisy - clean_sum).powi(2)
+        })
+        .sum::<f64>()
+        / draws as f64;
+    let ratio = variance / (q * (1.0 - q) / photons);
+    assert!(
+        (0.85..1.15).contains(&ratio) && q / (q * (1.0 - q)) > 2.0,
+        "valid share {q}: summed-signal variance {variance:.3e}, {ratio} of the binomial's"
+    );
     let once = |seed| pyramid.signal_with_photons(&field, 1e3, &mut StdRng::seed_from_u64(seed));
     assert_eq!(once(5), once(5));
     assert_ne!(once(5), once(6));

@@ -60,9 +60,13 @@ pub struct GradientSettings {
     pub flux: PortFlux,
     /// Photons `P` a frame behind the ports, read as counts over `P` (Poisson variance `d_n / P`
     /// a port): an iterate whose misfit is at most the noise's own, `sum_n w_n d_n / (2 P)` (the
-    /// truth's expected misfit), stops the solve ([`Stop::WithinNoise`]); `None`: noise free.
-    /// The variance is read from the measured ports as given, so ports scaled to a flux read it
-    /// as if the scale were 1.
+    /// true coefficients' expected misfit on absolute ports), stops the solve
+    /// ([`Stop::WithinNoise`]); `None`: noise free. Ports scaled by `k` to a flux and read
+    /// flux-matched have a truth's misfit of `k (1 - sum_n pi_n^2)` times that (`pi_n` the
+    /// ports' shares; the matched scale takes one degree of freedom), which this threshold leaves
+    /// out: for `k > 1` (ports scaled up from a lower coupled flux) the solve stops later, nearer
+    /// the converged one. With extra starts or the twin image the first start whose solve is
+    /// within the noise wins, not the lowest misfit.
     pub noise_photons: Option<f64>,
 }
 

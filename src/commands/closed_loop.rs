@@ -234,6 +234,12 @@ pub fn study(
     if (1..photon_levels.len()).any(|i| photon_levels[..i].contains(&photon_levels[i])) {
         return Err(CliError::Usage("--lantern-photons: a photon level is repeated".into()));
     }
+    if scenario.lantern.photon_share.is_some() && photon_levels.iter().all(Option::is_none) {
+        return Err(CliError::Usage(
+            "lantern.photon_share (--photon-share) splits a photon budget: give a finite photon level (--lantern-photons or lantern.photons)"
+                .into(),
+        ));
+    }
     if seeds.len() * photon_levels.len() > 1 && !configs.iter().any(|c| c == "single") {
         return Err(CliError::Usage(
             "--seeds / --lantern-photons lists compare each configuration with the pyramid alone: add `single` to --configs"
