@@ -34,6 +34,19 @@ fn summary_of(out: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
 }
 
+/// `lantern loop --config CONFIG --out OUT` with `rest`.
+fn run_loop(config: &std::path::Path, out: &std::path::Path, rest: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "loop",
+        "--config",
+        config.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(rest);
+    lantern(&args)
+}
+
 fn succeeds(out: std::process::Output) -> String {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     String::from_utf8_lossy(&out.stdout).into_owned()
@@ -531,23 +544,12 @@ fn a_shared_photon_budget_puts_photon_noise_on_the_pyramid() {
     std::fs::write(&config, SMALL).unwrap();
     let out = dir.join("out");
     let run = |share: &str| {
-        lantern(&[
-            "loop",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--configs",
-            "single,linear",
-            "--frames",
-            "30",
-            "--seeds",
-            "1",
-            "--lantern-photons",
-            "200,inf",
-            "--photon-share",
-            share,
-        ])
+        let rest = ["--configs", "single,linear", "--frames", "30", "--seeds", "1"];
+        run_loop(
+            &config,
+            &out,
+            &[&rest[..], &["--lantern-photons", "200,inf", "--photon-share", share]].concat(),
+        )
     };
     let printed = succeeds(run("0.25"));
     assert!(
@@ -574,19 +576,11 @@ fn a_shared_photon_budget_puts_photon_noise_on_the_pyramid() {
     );
     assert_eq!(summary["scenario"]["lantern"]["photon_share"], 0.25);
     assert_refused(&run("1"), &["photon_share", "(0, 1)"]);
-    let no_budget = lantern(&[
-        "loop",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--frames",
-        "30",
-        "--lantern-photons",
-        "inf",
-        "--photon-share",
-        "0.25",
-    ]);
+    let no_budget = run_loop(
+        &config,
+        &out,
+        &["--frames", "30", "--lantern-photons", "inf", "--photon-share", "0.25"],
+    );
     assert_refused(&no_budget, &["photon_share", "finite photon level"]);
     std::fs::remove_dir_all(&dir).unwrap();
 }
@@ -602,19 +596,15 @@ fn the_gradient_noise_stop_acts_only_on_noisy_ports() {
         let text = SMALL.replace("[lantern]\n", &format!("[lantern]\ngradient_noise_stop = {stop}\n"));
         std::fs::write(&config, text).unwrap();
         let out = dir.join(format!("out-{stop}-{photons}"));
-        succeeds(lantern(&[
-            "loop",
-            "--config",
-            config.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
+        let rest = [
             "--configs",
             "single,gradient",
             "--frames",
             "40",
             "--lantern-photons",
             photons,
-        ]));
+        ];
+        succeeds(run_loop(&config, &out, &rest));
         let summary = summary_of(&out);
         let run = summary["runs"]
             .as_array()
