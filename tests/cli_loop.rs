@@ -1,6 +1,6 @@
 //! End to end through the binary: `lantern loop` on a small scenario with the command line's
 //! overrides (`--dr0`, `--r0-wavelength-m`, `--frames`, `--lantern-photons`, `--model`, `--net`,
-//! `--seeds` with lists of photon levels, `--truth-model`),
+//! `--seeds` with lists of photon levels, `--truth-model`, `--photon-share`, `--net-at`),
 //! its summary.json, and a bad scenario refused in one line.
 
 mod common;
@@ -618,5 +618,113 @@ fn the_gradient_noise_stop_acts_only_on_noisy_ports() {
     };
     assert_eq!(eventual(true, "inf"), eventual(false, "inf"));
     assert_ne!(eventual(true, "50"), eventual(false, "50"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// `--net-at P=NET`: the `nn` configuration at photon level P reads its own network and every
+/// other level `--net`'s: each level's runs are those of a loop given that level's network alone,
+/// and summary.json's scenario records both. A level with no network is refused, as are a network
+/// at a level the study does not run, a level given twice, a per-level network trained on
+/// absolute intensities and a malformed `--net-at`.
+#[test]
+fn each_photon_level_reads_its_own_network() {
+    let dir = scratch("loop-net-at");
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
+    let model = dir.join("m.npz");
+    succeeds(lantern(&[
+        "model",
+        "build",
+        "--pupil-pixels",
+        "24",
+        "--out",
+        &s(&model),
+    ]));
+    let (first, second, absolute) = (dir.join("a.npz"), dir.join("b.npz"), dir.join("abs.npz"));
+    train_one_epoch(&model, &first, 300, true);
+    train_one_epoch(&model, &second, 120, true);
+    train_one_epoch(&model, &absolute, 120, false);
+    let nn_strehl = |name: &str, networks: &[&str]| {
+        let out = dir.join(name);
+        let mut rest = vec![
+            "--configs",
+            "single,nn",
+            "--frames",
+            "30",
+            "--lantern-photons",
+            "inf,200",
+        ];
+        rest.extend_from_slice(&["--model", model.to_str().unwrap()]);
+        rest.extend_from_slice(networks);
+        succeeds(run_loop(&config, &out, &rest));
+        let summary = summary_of(&out);
+        let recorded = summary["scenario"]["lantern"]["networks_at_photons"].clone();
+        let level = |photons: serde_json::Value| {
+            summary["runs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|r| r["config"] == "nn" && r["lantern_photons"] == photons)
+                .unwrap()["eventual_strehl"]
+                .as_f64()
+                .unwrap()
+        };
+        (
+            level(serde_json::Value::Null),
+            level(serde_json::json!(200.0)),
+            recorded,
+        )
+    };
+    let (a, b) = (s(&first), s(&second));
+    let at = format!("200={b}");
+    let mixed = nn_strehl("mixed", &["--net", &a, "--net-at", &at]);
+    let only_a = nn_strehl("a", &["--net", &a]);
+    let only_b = nn_strehl("b", &["--net", &b]);
+    assert_eq!((mixed.0, mixed.1), (only_a.0, only_b.1));
+    assert_ne!(only_a.0, only_b.0, "the two networks read the noise-free ports alike");
+    assert_ne!(only_a.1, only_b.1, "the two networks read the 200-photon ports alike");
+    assert_eq!(mixed.2, serde_json::json!([{"photons": 200.0, "network": b}]));
+    let refused = |name: &str, networks: &[&str], needle: &str| {
+        let mut rest = vec![
+            "--configs",
+            "single,nn",
+            "--frames",
+            "30",
+            "--model",
+            model.to_str().unwrap(),
+        ];
+        rest.extend_from_slice(&["--lantern-photons", "inf,200"]);
+        rest.extend_from_slice(networks);
+        assert_refused(&run_loop(&config, &dir.join(name), &rest), &[needle]);
+    };
+    refused(
+        "unused",
+        &["--net", &a, "--net-at", &format!("50={b}")],
+        "no photon level of the study is 50",
+    );
+    refused("twice", &["--net", &a, "--net-at", &at, "--net-at", &at], "given twice");
+    refused(
+        "absolute",
+        &["--net", &a, "--net-at", &format!("200={}", s(&absolute))],
+        "--flux-matched",
+    );
+    let missing = run_loop(
+        &config,
+        &dir.join("missing"),
+        &[
+            "--configs",
+            "single,nn",
+            "--model",
+            &s(&model),
+            "--lantern-photons",
+            "200",
+            "--net-at",
+            &format!("50={b}"),
+        ],
+    );
+    assert_refused(&missing, &["trained weights at 200 photons"]);
+    let malformed = run_loop(&config, &dir.join("bad"), &["--net-at", "0=x.npz"]);
+    assert_eq!(malformed.status.code(), Some(2), "a clap usage error");
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -107,6 +107,11 @@ pub struct LanternSpec {
     pub seed: u64,
     /// Trained network weights for the `nn` configuration, relative to the scenario file.
     pub network: Option<PathBuf>,
+    /// Networks for given photon levels (`[[lantern.networks_at_photons]]`, each trained at its
+    /// level, `lantern nn train --photons`): at a level listed here the `nn` configuration (and,
+    /// with `gradient_start = "network"`, the gradient solve's start) reads its own network, at
+    /// the others `network`. A level must be one the study runs.
+    pub networks_at_photons: Vec<NetworkAtPhotons>,
     /// Photons per frame entering the lantern's focal plane, Poisson noise on its ports; none:
     /// noise free, as the paper.
     pub photons: Option<f64>,
@@ -125,6 +130,16 @@ pub struct LanternSpec {
     /// `photons (1 - s) / s` a frame beside the lantern and the whole `photons / s` alone; none:
     /// the pyramid noise free (the paper).
     pub photon_share: Option<f64>,
+}
+
+/// A network trained for one photon level of the lantern.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NetworkAtPhotons {
+    /// Photons a frame into the lantern at which this network reads the ports.
+    pub photons: f64,
+    /// Its weights (`.npz`), relative to the scenario file.
+    pub network: PathBuf,
 }
 
 /// The warm start of the loop's gradient solve (a local Levenberg-Marquardt fit of the model to
@@ -149,6 +164,7 @@ impl Default for LanternSpec {
             pupil_pixels: 60,
             seed: 1,
             network: None,
+            networks_at_photons: Vec::new(),
             photons: None,
             normalise_flux: true,
             gradient_start: GradientStart::Linear,
@@ -226,13 +242,11 @@ impl Scenario {
         let mut scenario: Scenario =
             toml::from_str(&text).map_err(|e| scenario_error(describe_toml_error(&text, &e)))?;
         let folder = path.parent().unwrap_or(Path::new("."));
-        for file in [
-            &mut scenario.lantern.model,
-            &mut scenario.lantern.truth_model,
-            &mut scenario.lantern.network,
-        ]
-        .into_iter()
-        .flatten()
+        let lantern = &mut scenario.lantern;
+        for file in [&mut lantern.model, &mut lantern.truth_model, &mut lantern.network]
+            .into_iter()
+            .flatten()
+            .chain(lantern.networks_at_photons.iter_mut().map(|n| &mut n.network))
         {
             if file.is_relative() {
                 *file = folder.join(&*file);
@@ -262,6 +276,25 @@ impl Scenario {
         }
         if let Some(photons) = self.lantern.photons {
             require_positive("lantern", "photons", photons, "photons per frame > 0")?;
+        }
+        for (i, at) in self.lantern.networks_at_photons.iter().enumerate() {
+            require_positive(
+                "lantern",
+                "networks_at_photons.photons",
+                at.photons,
+                "photons per frame > 0",
+            )?;
+            if self.lantern.networks_at_photons[..i]
+                .iter()
+                .any(|o| o.photons == at.photons)
+            {
+                return Err(parameter_error(
+                    "lantern",
+                    "networks_at_photons.photons",
+                    at.photons,
+                    "one network a photon level",
+                ));
+            }
         }
         if let Some(share) = self.lantern.photon_share {
             crate::PhotonBudget::new(self.lantern.photons.unwrap_or(1.0), share)?;

@@ -34,6 +34,15 @@ fn bad_files_are_refused_in_one_line() {
             "a divisor of telescope.pupil_pixels = 120",
         ),
         ("[ncpa]\nnolls = [4, 5]\nrad = [0.3]\n", ""),
+        (
+            "[[lantern.networks_at_photons]]\nphotons = 0.0\nnetwork = \"n.npz\"\n",
+            "networks_at_photons.photons = 0",
+        ),
+        (
+            "[[lantern.networks_at_photons]]\nphotons = 50.0\nnetwork = \"a.npz\"\n[[lantern.networks_at_photons]]\nphotons = 50.0\nnetwork = \"b.npz\"\n",
+            "one network a photon level",
+        ),
+        ("[lantern]\nphotons = 200.0\nphoton_share = 1.0\n", "photon_share = 1"),
     ] {
         let path = dir.join("s.toml");
         std::fs::write(&path, text).unwrap();
@@ -47,6 +56,24 @@ fn bad_files_are_refused_in_one_line() {
             Ok(s) => assert!(expected.is_empty() && s.ncpa.nolls.len() != s.ncpa.rad.len()),
         }
     }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A per-level network's path is read relative to the scenario's folder, as the others.
+#[test]
+fn per_level_networks_are_relative_to_the_scenario() {
+    let dir = std::env::temp_dir().join(format!("lantern-scenario-nets-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("s.toml");
+    std::fs::write(
+        &path,
+        "[[lantern.networks_at_photons]]\nphotons = 50.0\nnetwork = \"n50.npz\"\n",
+    )
+    .unwrap();
+    let scenario = Scenario::load(&path).unwrap();
+    let at = &scenario.lantern.networks_at_photons;
+    assert_eq!((at.len(), at[0].photons), (1, 50.0));
+    assert_eq!(at[0].network, dir.join("n50.npz"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -12,6 +12,7 @@ use lantern_loop::modal_dm::ModalDm;
 use lantern_loop::pupil::Pupil;
 use lantern_loop::pyramid::ModulatedPyramid;
 use lantern_loop::pyramid_calibration::PyramidReconstructor;
+use lantern_loop::scenario::NetworkAtPhotons;
 use lantern_loop::turbulence::InfinitePhaseScreen;
 use lantern_loop::{
     AoSystem, Configuration, GradientStart, Latency, LoopRun, PhotonBudget, Scenario, StageTimes, eventual_strehl,
@@ -25,7 +26,7 @@ use crate::cli_error::CliError;
 use crate::commands::analyze::{Methods, with_reconstructors};
 use crate::commands::loop_matrix::Matrix;
 use crate::commands::model::build_ideal;
-use crate::commands::nn::load_optional_network;
+use crate::commands::nn::{load_network, load_optional_network};
 use crate::commands::recon::GsArgs;
 use crate::plot::{LineAxes, PanelStyle, Series, line_panels, line_plot};
 use crate::progress::progress_bar;
@@ -62,6 +63,13 @@ pub struct LoopArgs {
     /// `lantern.gradient_start = "network"`), instead of the scenario's.
     #[arg(long)]
     pub net: Option<PathBuf>,
+    /// A network for one photon level, `PHOTONS=NET.npz` (repeat for several; e.g. `--net-at
+    /// 50=net50.npz` from `lantern nn train --flux-matched --photons 50`): the `nn` configuration
+    /// at that level reads it (and the gradient solve starts from it there with
+    /// `lantern.gradient_start = "network"`), the other levels `--net`. Adds to the scenario's
+    /// `lantern.networks_at_photons`, replacing the same level's.
+    #[arg(long = "net-at", value_parser = parse_network_at)]
+    pub net_at: Vec<NetworkAtPhotons>,
     /// Seed of the turbulence (one stream per D/r0) and of the lantern's photon draws.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
@@ -104,6 +112,48 @@ fn parse_photons(s: &str) -> Result<PhotonLevel, String> {
 /// `inf` or the count, as the tables write a photon level.
 pub fn photons_label(p: PhotonLevel) -> String {
     p.map_or("inf".into(), |p| format!("{p}"))
+}
+
+/// The networks a loop study reads: one for every photon level, and others for given levels
+/// (each trained at its level, `lantern nn train --photons`).
+#[derive(Clone, Copy, Default)]
+pub struct LoopNetworks<'a> {
+    pub default: Option<&'a NeuralReconstructor>,
+    /// `(photons a frame, network)`: the network of that level.
+    pub at_photons: &'a [(f64, NeuralReconstructor)],
+}
+
+impl<'a> LoopNetworks<'a> {
+    /// One network for every level.
+    pub fn single(network: Option<&'a NeuralReconstructor>) -> Self {
+        Self {
+            default: network,
+            at_photons: &[],
+        }
+    }
+
+    /// The network that reads the ports at `level`: its own, else the default.
+    pub fn for_level(&self, level: PhotonLevel) -> Option<&'a NeuralReconstructor> {
+        level
+            .and_then(|p| self.at_photons.iter().find(|(l, _)| *l == p).map(|(_, n)| n))
+            .or(self.default)
+    }
+}
+
+/// `--net-at P=PATH`: photons a frame > 0 and a network file.
+fn parse_network_at(s: &str) -> Result<NetworkAtPhotons, String> {
+    let (photons, path) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected PHOTONS=NETWORK.npz"))?;
+    match photons.trim().parse::<f64>() {
+        Ok(p) if p.is_finite() && p > 0.0 && !path.is_empty() => Ok(NetworkAtPhotons {
+            photons: p,
+            network: PathBuf::from(path),
+        }),
+        _ => Err(format!(
+            "`{s}`: expected PHOTONS=NETWORK.npz with photons per frame > 0"
+        )),
+    }
 }
 
 /// One finished run.
@@ -217,7 +267,7 @@ pub fn guard_note(run: &LoopRun) -> Option<String> {
 pub fn study(
     scenario: &Scenario,
     model: LanternModel,
-    network: Option<&NeuralReconstructor>,
+    networks: LoopNetworks,
     configs: &[String],
     seeds: &[u64],
     photon_levels: &[PhotonLevel],
@@ -254,18 +304,31 @@ pub fn study(
             )));
         }
     }
-    if configs.iter().any(|c| c == "nn") && network.is_none() {
-        return Err(CliError::Usage(
-            "the `nn` configuration needs trained weights: --net W.npz or lantern.network in the scenario (`lantern nn train`)"
-                .into(),
-        ));
-    }
     let gradient_from_network = scenario.lantern.gradient_start == GradientStart::Network;
-    if gradient_from_network && network.is_none() && configs.iter().any(|c| c == "gradient") {
-        return Err(CliError::Usage(
-            "lantern.gradient_start = \"network\" needs trained weights: --net W.npz or lantern.network in the scenario (`lantern nn train --flux-matched`)"
-                .into(),
-        ));
+    let needs_network = configs
+        .iter()
+        .any(|c| c == "nn" || (c == "gradient" && gradient_from_network));
+    if needs_network {
+        if let Some(&level) = photon_levels.iter().find(|&&p| networks.for_level(p).is_none()) {
+            let reader = if configs.iter().any(|c| c == "nn") {
+                "the `nn` configuration"
+            } else {
+                "lantern.gradient_start = \"network\""
+            };
+            return Err(CliError::Usage(format!(
+                "{reader} needs trained weights at {} photons a frame: --net W.npz or lantern.network in the scenario, or --net-at P=W.npz or lantern.networks_at_photons for the level (`lantern nn train --flux-matched`)",
+                photons_label(level)
+            )));
+        }
+        if let Some((p, _)) = networks
+            .at_photons
+            .iter()
+            .find(|(p, _)| !photon_levels.contains(&Some(*p)))
+        {
+            return Err(CliError::Usage(format!(
+                "a network is given at {p} photons a frame (--net-at or lantern.networks_at_photons) but no photon level of the study is {p}: --lantern-photons"
+            )));
+        }
     }
     let pupil = Pupil::new(scenario.telescope)?;
     let dm = ModalDm::new(&pupil, scenario.dm.modes)?;
@@ -292,10 +355,11 @@ pub fn study(
     } else {
         PortFlux::Absolute
     };
-    if let Some(net) = network
-        && flux.is_matched()
-        && net.matched_flux().is_none()
-    {
+    let all_networks = networks
+        .default
+        .into_iter()
+        .chain(networks.at_photons.iter().map(|(_, n)| n));
+    if flux.is_matched() && all_networks.into_iter().any(|net| net.matched_flux().is_none()) {
         return Err(CliError::Usage(
             "the network reads absolute port intensities but the loop feeds them scaled to the flat flux (lantern.normalise_flux): train it with `lantern nn train --flux-matched`"
                 .into(),
@@ -308,7 +372,7 @@ pub fn study(
         starts: 0,
         twin_image: false,
         seed: seeds[0],
-        network,
+        network: None,
         gradient_from_network,
         gs: GsArgs::default(),
         flux,
@@ -338,6 +402,7 @@ pub fn study(
     // reconstructors told its photons); within it every D/r0 and configuration in parallel.
     for &(seed, photons) in &cells {
         let methods = Methods {
+            network: networks.for_level(photons),
             noise_photons: photons.filter(|_| scenario.lantern.gradient_noise_stop),
             ..methods
         };
@@ -619,6 +684,17 @@ pub fn scenario_with(args: &LoopArgs) -> Result<Scenario, CliError> {
     if let Some(t) = &args.truth_model {
         scenario.lantern.truth_model = Some(t.clone());
     }
+    for (i, at) in args.net_at.iter().enumerate() {
+        if args.net_at[..i].iter().any(|o| o.photons == at.photons) {
+            return Err(CliError::Usage(format!(
+                "--net-at: the photon level {} is given twice",
+                at.photons
+            )));
+        }
+        let networks = &mut scenario.lantern.networks_at_photons;
+        networks.retain(|n| n.photons != at.photons);
+        networks.push(at.clone());
+    }
     scenario
         .validate()
         .map_err(|e| CliError::Usage(format!("{}: {e}", args.config.display())))?;
@@ -630,6 +706,18 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
     let model = scenario_lantern(&scenario, args.model.as_deref())?;
     let net_path = args.net.clone().or_else(|| scenario.lantern.network.clone());
     let network = load_optional_network(net_path.as_deref(), &model)?;
+    // Loaded only where a configuration reads them.
+    let reads_network = args
+        .configs
+        .iter()
+        .any(|c| c == "nn" || (c == "gradient" && scenario.lantern.gradient_start == GradientStart::Network));
+    let at_photons = scenario
+        .lantern
+        .networks_at_photons
+        .iter()
+        .filter(|_| reads_network)
+        .map(|n| Ok((n.photons, load_network(&n.network, &model)?)))
+        .collect::<Result<Vec<_>, CliError>>()?;
     let seeds = args.seeds.clone().unwrap_or_else(|| vec![args.seed]);
     let photons = args
         .lantern_photons
@@ -638,7 +726,10 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
     let study = study(
         &scenario,
         model,
-        network.as_ref(),
+        LoopNetworks {
+            default: network.as_ref(),
+            at_photons: &at_photons,
+        },
         &args.configs,
         &seeds,
         &photons,

@@ -13,7 +13,7 @@ use serde_json::json;
 
 use super::{Context, Section, figure};
 use crate::cli_error::CliError;
-use crate::commands::closed_loop::study as loop_study;
+use crate::commands::closed_loop::{LoopNetworks, study as loop_study};
 use crate::commands::design::{compare_at_full, figures_json, optimize};
 
 /// The study, as shipped in `examples/`.
@@ -90,7 +90,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         let result = loop_study(
             &scenario,
             model,
-            None,
+            LoopNetworks::default(),
             &configs,
             &[ctx.seed],
             &[Some(LOOP_PHOTONS)],

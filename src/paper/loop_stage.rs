@@ -12,7 +12,7 @@ use serde_json::json;
 
 use super::{Context, Section, figure};
 use crate::cli_error::CliError;
-use crate::commands::closed_loop::{CONFIGURATIONS, study, write_study};
+use crate::commands::closed_loop::{CONFIGURATIONS, LoopNetworks, study, write_study};
 use crate::commands::loop_matrix;
 
 pub fn run(ctx: &Context) -> Result<Section, CliError> {
@@ -28,7 +28,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     let result = study(
         &scenario,
         model,
-        Some(&network),
+        LoopNetworks::single(Some(&network)),
         &configs,
         &[ctx.seed],
         &[scenario.lantern.photons],
