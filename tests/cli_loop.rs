@@ -632,15 +632,7 @@ fn each_photon_level_reads_its_own_network() {
     let config = dir.join("small.toml");
     std::fs::write(&config, SMALL).unwrap();
     let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
-    let model = dir.join("m.npz");
-    succeeds(lantern(&[
-        "model",
-        "build",
-        "--pupil-pixels",
-        "24",
-        "--out",
-        &s(&model),
-    ]));
+    let model = common::build_model(&dir, 24);
     let (first, second, absolute) = (dir.join("a.npz"), dir.join("b.npz"), dir.join("abs.npz"));
     train_one_epoch(&model, &first, 300, true);
     train_one_epoch(&model, &second, 120, true);
