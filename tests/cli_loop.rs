@@ -625,7 +625,7 @@ fn the_gradient_noise_stop_acts_only_on_noisy_ports() {
 /// other level `--net`'s: each level's runs are those of a loop given that level's network alone,
 /// and summary.json's scenario records both. A level with no network is refused, as are a network
 /// at a level the study does not run, a level given twice, a per-level network trained on
-/// absolute intensities and a malformed `--net-at`.
+/// absolute intensities or at another photon level, and a malformed `--net-at`.
 #[test]
 fn each_photon_level_reads_its_own_network() {
     let dir = scratch("loop-net-at");
@@ -700,6 +700,43 @@ fn each_photon_level_reads_its_own_network() {
         "absolute",
         &["--net", &a, "--net-at", &format!("200={}", s(&absolute))],
         "--flux-matched",
+    );
+    // A network trained at 200 photons serves that level and is refused for another.
+    let trained_200 = dir.join("c.npz");
+    let (model_path, out) = (s(&model), s(&trained_200));
+    let train = [
+        "nn",
+        "train",
+        "--model",
+        &model_path,
+        "--samples",
+        "60",
+        "--test-samples",
+        "10",
+    ];
+    let options = ["--epochs", "1", "--flux-matched", "--photons", "200", "--out", &out];
+    succeeds(lantern(&[&train[..], &options[..]].concat()));
+    let with_levels = |levels: &str, at: &str| {
+        let rest = [
+            "--configs",
+            "single,nn",
+            "--frames",
+            "30",
+            "--model",
+            &model_path,
+            "--net",
+            &a,
+        ];
+        run_loop(
+            &config,
+            &dir.join(format!("trained-{levels}")),
+            &[&rest[..], &["--lantern-photons", levels, "--net-at", at]].concat(),
+        )
+    };
+    succeeds(with_levels("inf,200", &format!("200={out}")));
+    assert_refused(
+        &with_levels("inf,50", &format!("50={out}")),
+        &["trained at 200 photons a frame but given for 50"],
     );
     let missing = run_loop(
         &config,

@@ -9,7 +9,8 @@
 //! This file holds the trained network for inference, single-precision matrix products with no
 //! learning framework in the loop, and its `.npz` file: `input_mean`, `input_scale` float32 [N],
 //! then `weight_0`, `bias_0`, `weight_1`, ... float32, `weight_k` of shape [inputs, outputs];
-//! a flux-matched network also `input_flux` float64 [1], the total flux each frame is scaled to.
+//! a flux-matched network also `input_flux` float64 [1], the total flux each frame is scaled to;
+//! a network trained on noisy ports also `training_photons` float64 [1], their photons a frame.
 
 use std::path::Path;
 
@@ -59,6 +60,8 @@ pub struct NeuralReconstructor {
     layers: Vec<DenseLayer>,
     /// The total flux each frame is scaled to before standardising, when trained flux-matched.
     matched_flux: Option<f64>,
+    /// Photons a frame of the Poisson noise on its training ports (`None`: noise free).
+    training_photons: Option<f64>,
 }
 
 /// Frames per block of the batched forward pass: large enough for efficient matrix products,
@@ -119,6 +122,7 @@ impl NeuralReconstructor {
             input_scale,
             layers,
             matched_flux: None,
+            training_photons: None,
         })
     }
 
@@ -133,6 +137,24 @@ impl NeuralReconstructor {
         }
         self.matched_flux = Some(flux);
         Ok(self)
+    }
+
+    /// The same network, recorded as trained on ports with the photon noise of `photons` a frame.
+    pub fn with_training_photons(mut self, photons: f64) -> Result<Self> {
+        if !(photons.is_finite() && photons > 0.0) {
+            return Err(ModelError::Parameter {
+                name: "training_photons",
+                value: photons,
+                expected: "photons per frame > 0".into(),
+            });
+        }
+        self.training_photons = Some(photons);
+        Ok(self)
+    }
+
+    /// Photons a frame of the noise on its training ports (`None`: trained noise free).
+    pub fn training_photons(&self) -> Option<f64> {
+        self.training_photons
     }
 
     /// The total flux each frame is scaled to, if the network was trained flux-matched.
@@ -199,6 +221,9 @@ impl NeuralReconstructor {
         if let Some(flux) = self.matched_flux {
             out.add("input_flux", &[1], &[flux])?;
         }
+        if let Some(photons) = self.training_photons {
+            out.add("training_photons", &[1], &[photons])?;
+        }
         for (k, layer) in self.layers.iter().enumerate() {
             out.add(
                 &format!("weight_{k}"),
@@ -236,16 +261,20 @@ impl NeuralReconstructor {
                 expected: "float32 [N, hidden]".into(),
             });
         }
-        let network = Self::new(input_mean.data, input_scale.data, layers).map_err(|e| e.with_origin(&origin))?;
-        match npz.optional::<f64>("input_flux")? {
-            None => Ok(network),
-            Some(flux) => {
-                flux.require_shape(&origin, "input_flux", &[Some(1)])?;
-                network
-                    .with_matched_flux(flux.data[0])
-                    .map_err(|e| e.with_origin(&origin))
-            }
+        let mut network = Self::new(input_mean.data, input_scale.data, layers).map_err(|e| e.with_origin(&origin))?;
+        if let Some(flux) = npz.optional::<f64>("input_flux")? {
+            flux.require_shape(&origin, "input_flux", &[Some(1)])?;
+            network = network
+                .with_matched_flux(flux.data[0])
+                .map_err(|e| e.with_origin(&origin))?;
         }
+        if let Some(photons) = npz.optional::<f64>("training_photons")? {
+            photons.require_shape(&origin, "training_photons", &[Some(1)])?;
+            network = network
+                .with_training_photons(photons.data[0])
+                .map_err(|e| e.with_origin(&origin))?;
+        }
+        Ok(network)
     }
 }
 

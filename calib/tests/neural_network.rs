@@ -178,6 +178,27 @@ fn training_beats_linear_on_held_out_frames_and_is_seeded() {
     assert!(train_network(&train, &test, &bad, |_| {}).is_err());
 }
 
+/// The photons a network was trained at travel with its weights (absent: noise free), and a
+/// count that is not a photon number is refused.
+#[test]
+fn a_network_keeps_the_photons_it_was_trained_at() {
+    let dir = scratch("photons");
+    let path = dir.join("noisy.npz");
+    small_network()
+        .with_training_photons(50.0)
+        .unwrap()
+        .save(&path)
+        .unwrap();
+    assert_eq!(NeuralReconstructor::load(&path).unwrap().training_photons(), Some(50.0));
+    let plain = dir.join("plain.npz");
+    small_network().save(&plain).unwrap();
+    assert_eq!(NeuralReconstructor::load(&plain).unwrap().training_photons(), None);
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert!(small_network().with_training_photons(bad).is_err(), "{bad}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// A flux-matched network scales each frame to its flux before reading it, keeps that flux in its
 /// file, and its training frames are scaled so; frames read two ways cannot train one network.
 #[test]

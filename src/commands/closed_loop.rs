@@ -716,7 +716,17 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
         .networks_at_photons
         .iter()
         .filter(|_| reads_network)
-        .map(|n| Ok((n.photons, load_network(&n.network, &model)?)))
+        .map(|n| {
+            let network = load_network(&n.network, &model)?;
+            match network.training_photons() {
+                Some(trained) if trained != n.photons => Err(CliError::Usage(format!(
+                    "{}: trained at {trained} photons a frame but given for {} (--net-at or lantern.networks_at_photons)",
+                    n.network.display(),
+                    n.photons
+                ))),
+                _ => Ok((n.photons, network)),
+            }
+        })
         .collect::<Result<Vec<_>, CliError>>()?;
     let seeds = args.seeds.clone().unwrap_or_else(|| vec![args.seed]);
     let photons = args

@@ -113,6 +113,10 @@ pub fn train(model: &LanternModel, args: &TrainArgs) -> Result<Trained, CliError
         bar.inc(1);
     })?;
     bar.finish();
+    let network = match args.photons {
+        Some(photons) => network.with_training_photons(photons)?,
+        None => network,
+    };
     let test_rms_rad = test_frames.residual_rms_rad(&network)?;
     network.save(&args.out)?;
     write_loss_curve(&args.out, &history)?;
