@@ -17,6 +17,7 @@ use std::path::Path;
 use faer::Par;
 use lantern_model::array_io::{NpzOut, NpzReader};
 use lantern_model::dense::matmul_f32;
+use lantern_model::error::require_positive;
 use lantern_model::port_flux::scale_to_flux;
 use lantern_model::{ModelError, Reconstructor, Result};
 use rayon::prelude::*;
@@ -128,27 +129,13 @@ impl NeuralReconstructor {
 
     /// The same network reading each frame scaled to the total `flux` (trained flux-matched).
     pub fn with_matched_flux(mut self, flux: f64) -> Result<Self> {
-        if !(flux.is_finite() && flux > 0.0) {
-            return Err(ModelError::Parameter {
-                name: "input_flux",
-                value: flux,
-                expected: "a total port flux > 0".into(),
-            });
-        }
-        self.matched_flux = Some(flux);
+        self.matched_flux = Some(require_positive("input_flux", flux)?);
         Ok(self)
     }
 
     /// The same network, recorded as trained on ports with the photon noise of `photons` a frame.
     pub fn with_training_photons(mut self, photons: f64) -> Result<Self> {
-        if !(photons.is_finite() && photons > 0.0) {
-            return Err(ModelError::Parameter {
-                name: "training_photons",
-                value: photons,
-                expected: "photons per frame > 0".into(),
-            });
-        }
-        self.training_photons = Some(photons);
+        self.training_photons = Some(require_positive("training_photons", photons)?);
         Ok(self)
     }
 

@@ -156,6 +156,13 @@ fn parse_network_at(s: &str) -> Result<NetworkAtPhotons, String> {
     }
 }
 
+/// Whether one of `configs` reads a network: `nn`, or `gradient` started from the network's
+/// reading (`lantern.gradient_start = "network"`).
+fn reads_network(scenario: &Scenario, configs: &[String]) -> bool {
+    let from_network = scenario.lantern.gradient_start == GradientStart::Network;
+    configs.iter().any(|c| c == "nn" || (c == "gradient" && from_network))
+}
+
 /// One finished run.
 pub struct RunSummary {
     pub config: String,
@@ -305,10 +312,7 @@ pub fn study(
         }
     }
     let gradient_from_network = scenario.lantern.gradient_start == GradientStart::Network;
-    let needs_network = configs
-        .iter()
-        .any(|c| c == "nn" || (c == "gradient" && gradient_from_network));
-    if needs_network {
+    if reads_network(scenario, configs) {
         if let Some(&level) = photon_levels.iter().find(|&&p| networks.for_level(p).is_none()) {
             let reader = if configs.iter().any(|c| c == "nn") {
                 "the `nn` configuration"
@@ -707,10 +711,7 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
     let net_path = args.net.clone().or_else(|| scenario.lantern.network.clone());
     let network = load_optional_network(net_path.as_deref(), &model)?;
     // Loaded only where a configuration reads them.
-    let reads_network = args
-        .configs
-        .iter()
-        .any(|c| c == "nn" || (c == "gradient" && scenario.lantern.gradient_start == GradientStart::Network));
+    let reads_network = reads_network(&scenario, &args.configs);
     let at_photons = scenario
         .lantern
         .networks_at_photons
