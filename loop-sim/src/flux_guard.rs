@@ -8,8 +8,9 @@
 //! [`FLUX_WINDOW_FRAMES`] frames before the lantern loop closes (the pyramid alone) and, once the
 //! lantern loop has run that long, keeps an exponential average of the same length; when that
 //! falls below `1 - drop_max` of the reference, the lantern is ignored for the rest of the run.
-//! Turbulence that worsens trips it too, and the loop handed to the pyramid can then end below
-//! the pyramid alone's (on the paper's system, docs/closed-loop.md). It is blind to what lowers
+//! A pyramid loop whose own Strehl falls over the run (the paper's 400-mode DM drifts at the
+//! pupil's rim, docs/closed-loop.md) trips it too, and the loop handed to the pyramid can then
+//! end below the pyramid alone's. It is blind to what lowers
 //! the Strehl more than the coupled flux: a multimode lantern accepts light within a few
 //! lambda/D, so small low-order errors (photon noise fitted by a reconstructor, say) cost the
 //! PSF's peak much more than the ports' total.

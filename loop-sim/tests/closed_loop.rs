@@ -916,3 +916,76 @@ fn a_reference_through_an_inexact_pyramid_model_still_stops_the_drift() {
     let finer = ModulatedPyramid::new(&system.pupil, finer).unwrap();
     assert!(system.with_reference_pyramid(finer).is_err());
 }
+
+/// The pyramid alone on the paper's system should hold a stationary Strehl once its loop has
+/// converged; it does not. Under residual turbulence the intensity signal has a mean that a flat
+/// wavefront does not give (second order in the residual: no drift without turbulence, little at
+/// D/r0 = 2, every seed at 8), and its reconstruction drives the DM into shapes that pile up at the
+/// pupil's rim, where the pixels' phases soon leave the pyramid's range and nothing restores them:
+/// a near-constant phase inside, hundreds of radians on the rim pixels after 3000 frames without
+/// leak. Only the leak (0.999, a 1000-frame memory) bounds it, so the Strehl falls over the whole
+/// run (docs/closed-loop.md, "The pyramid alone drifts"), and a guard that compares the lantern
+/// loop with the pyramid's first frames mistakes the fall for the lantern's doing. This test
+/// asserts what should hold and fails today: about 10 s on 2 cores (`cargo test --release -p
+/// lantern-loop --test closed_loop the_pyramid_alone_holds -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn the_pyramid_alone_holds_a_stationary_strehl_on_the_paper_system() {
+    let system = paper_system();
+    let turbulence = TurbulenceSpec {
+        r0_wavelength_m: system.pupil.spec.wavelength_m,
+        ..TurbulenceSpec::default()
+    };
+    let spec = turbulence.screen(&system.pupil.spec, 8.0).unwrap();
+    let control = ControlSpec::default();
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let (mut early, mut late) = (0.0, 0.0);
+    for seed in 1..=3 {
+        let run = system
+            .run(
+                InfinitePhaseScreen::new(&spec, seed).unwrap(),
+                Configuration::Single,
+                &control,
+                &|| (),
+            )
+            .unwrap();
+        let mut order_power = std::collections::BTreeMap::<usize, (f64, usize)>::new();
+        for (k, c) in run.final_commands.iter().enumerate() {
+            let (n, _) = lantern_model::zernike::noll_to_nm(k + 2);
+            let entry = order_power.entry(n).or_default();
+            entry.0 += c * c;
+            entry.1 += 1;
+        }
+        // The DM's phase inside 0.8 of the radius and on the pixels beyond 0.93 of it.
+        let mut phase = vec![0.0; system.pupil.amplitude.len()];
+        system.dm.phase_into(&run.final_commands, &mut phase);
+        let n = system.pupil.spec.pupil_pixels;
+        let (mut inner, mut rim) = (Vec::new(), Vec::new());
+        for (p, (&v, &a)) in phase.iter().zip(&system.pupil.amplitude).enumerate() {
+            let rho =
+                ((p % n) as f64 + 0.5 - 0.5 * n as f64).hypot((p / n) as f64 + 0.5 - 0.5 * n as f64) / (0.5 * n as f64);
+            if a > 0.0 && rho < 0.8 {
+                inner.push(v);
+            } else if a > 0.0 && rho > 0.93 {
+                rim.push(v * v);
+            }
+        }
+        let (a, b) = (mean(&run.strehl[200..400]), mean(&run.strehl[600..]));
+        println!(
+            "seed {seed}: Strehl over frames 200..400 {a:.3}, over the last 400 {b:.3}; DM phase: mean {:.2} rad inside 0.8 of the radius, RMS {:.2} rad on the rim; RMS per radial order {}",
+            mean(&inner),
+            mean(&rim).sqrt(),
+            order_power
+                .iter()
+                .map(|(n, (p, k))| format!("{n}:{:.2}", (p / *k as f64).sqrt()))
+                .collect::<Vec<_>>()
+                .join(" ")
+        );
+        early += a / 3.0;
+        late += b / 3.0;
+    }
+    assert!(
+        late > early - 0.02,
+        "the pyramid alone falls from {early:.3} to {late:.3}"
+    );
+}
