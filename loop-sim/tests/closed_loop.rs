@@ -787,9 +787,19 @@ fn the_truth_lantern_makes_the_ports_the_model_reads() {
 /// The paper's system (60-pixel pupil, aperture supersampled 6 times, the 400-mode DM, the
 /// pyramid with 30 camera pixels across each pupil image) behind the ideal lantern.
 fn paper_system() -> AoSystem {
+    paper_system_with_binning(PyramidSpec::default().detector_binning)
+}
+
+/// The paper's system with the pyramid's camera binning `binning` pupil pixels (2: the paper's
+/// 30 camera pixels across a pupil image; 1: 60).
+fn paper_system_with_binning(binning: usize) -> AoSystem {
     let pupil = Pupil::new(TelescopeSpec::default()).unwrap();
     let dm = ModalDm::new(&pupil, 400).unwrap();
-    let pyramid = ModulatedPyramid::new(&pupil, PyramidSpec::default()).unwrap();
+    let spec = PyramidSpec {
+        detector_binning: binning,
+        ..PyramidSpec::default()
+    };
+    let pyramid = ModulatedPyramid::new(&pupil, spec).unwrap();
     let reconstructor =
         PyramidReconstructor::calibrate(&pupil, &dm, &pyramid, PyramidCalibrationSpec::default(), &|| ()).unwrap();
     let lantern = LanternWfs::new(ideal_lantern(60), &pupil, &dm).unwrap();
@@ -918,74 +928,86 @@ fn a_reference_through_an_inexact_pyramid_model_still_stops_the_drift() {
 }
 
 /// The pyramid alone on the paper's system should hold a stationary Strehl once its loop has
-/// converged; it does not. Under residual turbulence the intensity signal has a mean that a flat
-/// wavefront does not give (second order in the residual: no drift without turbulence, little at
-/// D/r0 = 2, every seed at 8), and its reconstruction drives the DM into shapes that pile up at the
-/// pupil's rim, where the pixels' phases soon leave the pyramid's range and nothing restores them:
-/// a near-constant phase inside, hundreds of radians on the rim pixels after 3000 frames without
-/// leak. Only the leak (0.999, a 1000-frame memory) bounds it, so the Strehl falls over the whole
-/// run (docs/closed-loop.md, "The pyramid alone drifts"), and a guard that compares the lantern
-/// loop with the pyramid's first frames mistakes the fall for the lantern's doing. This test
-/// asserts what should hold and fails today: about 10 s on 2 cores (`cargo test --release -p
-/// lantern-loop --test closed_loop the_pyramid_alone_holds -- --ignored --nocapture`).
+/// converged, as it does behind a camera that resolves its DM; it does not. Its 400-mode DM piles
+/// up shapes at the pupil's rim that the paper's 30 camera pixels across a pupil image do not
+/// resolve (docs/closed-loop.md, "The pyramid alone drifts"). On the same screens (D/r0 = 8 at
+/// the sensing wavelength, 3 seeds, the paper's 1000 frames and leak) the 60-pixel camera is the
+/// control: it must hold, and the paper's system must hold as it does, within 0.02 of Strehl from
+/// frames 100..200 to the last 400 (measured: the control 0.865 and 0.867 in means over the
+/// seeds, the paper's system 0.812 and 0.737), converged to within 0.1 of the control's level.
+/// The DM's shape at the end (mean phase inside 0.8 of the radius, RMS beyond 0.93, RMS per
+/// radial order) is printed for both. This test asserts what should hold and fails today: about a
+/// minute on 2 cores (`cargo test --release -p lantern-loop --test closed_loop
+/// the_pyramid_alone_holds -- --ignored --nocapture`).
 #[test]
 #[ignore]
 fn the_pyramid_alone_holds_a_stationary_strehl_on_the_paper_system() {
-    let system = paper_system();
-    let turbulence = TurbulenceSpec {
-        r0_wavelength_m: system.pupil.spec.wavelength_m,
-        ..TurbulenceSpec::default()
-    };
-    let spec = turbulence.screen(&system.pupil.spec, 8.0).unwrap();
-    let control = ControlSpec::default();
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
-    let (mut early, mut late) = (0.0, 0.0);
-    for seed in 1..=3 {
-        let run = system
-            .run(
-                InfinitePhaseScreen::new(&spec, seed).unwrap(),
-                Configuration::Single,
-                &control,
-                &|| (),
-            )
-            .unwrap();
-        let mut order_power = std::collections::BTreeMap::<usize, (f64, usize)>::new();
-        for (k, c) in run.final_commands.iter().enumerate() {
-            let (n, _) = lantern_model::zernike::noll_to_nm(k + 2);
-            let entry = order_power.entry(n).or_default();
-            entry.0 += c * c;
-            entry.1 += 1;
-        }
-        // The DM's phase inside 0.8 of the radius and on the pixels beyond 0.93 of it.
-        let mut phase = vec![0.0; system.pupil.amplitude.len()];
-        system.dm.phase_into(&run.final_commands, &mut phase);
-        let n = system.pupil.spec.pupil_pixels;
-        let (mut inner, mut rim) = (Vec::new(), Vec::new());
-        for (p, (&v, &a)) in phase.iter().zip(&system.pupil.amplitude).enumerate() {
-            let rho =
-                ((p % n) as f64 + 0.5 - 0.5 * n as f64).hypot((p / n) as f64 + 0.5 - 0.5 * n as f64) / (0.5 * n as f64);
-            if a > 0.0 && rho < 0.8 {
-                inner.push(v);
-            } else if a > 0.0 && rho > 0.93 {
-                rim.push(v * v);
+    // Mean Strehl over frames 100..200 and over the last 400, over seeds 1..3.
+    let windows = |system: &AoSystem, label: &str| -> (f64, f64) {
+        let turbulence = TurbulenceSpec {
+            r0_wavelength_m: system.pupil.spec.wavelength_m,
+            ..TurbulenceSpec::default()
+        };
+        let spec = turbulence.screen(&system.pupil.spec, 8.0).unwrap();
+        let (mut early, mut late) = (0.0, 0.0);
+        for seed in 1..=3 {
+            let run = system
+                .run(
+                    InfinitePhaseScreen::new(&spec, seed).unwrap(),
+                    Configuration::Single,
+                    &ControlSpec::default(),
+                    &|| (),
+                )
+                .unwrap();
+            let mut order_power = std::collections::BTreeMap::<usize, (f64, usize)>::new();
+            for (k, c) in run.final_commands.iter().enumerate() {
+                let (n, _) = lantern_model::zernike::noll_to_nm(k + 2);
+                let entry = order_power.entry(n).or_default();
+                entry.0 += c * c;
+                entry.1 += 1;
             }
+            let mut phase = vec![0.0; system.pupil.amplitude.len()];
+            system.dm.phase_into(&run.final_commands, &mut phase);
+            let n = system.pupil.spec.pupil_pixels;
+            let (mut inner, mut rim) = (Vec::new(), Vec::new());
+            for (p, (&v, &a)) in phase.iter().zip(&system.pupil.amplitude).enumerate() {
+                let centre = 0.5 * n as f64;
+                let rho = ((p % n) as f64 + 0.5 - centre).hypot((p / n) as f64 + 0.5 - centre) / centre;
+                if a > 0.0 && rho < 0.8 {
+                    inner.push(v);
+                } else if a > 0.0 && rho > 0.93 {
+                    rim.push(v * v);
+                }
+            }
+            let (a, b) = (mean(&run.strehl[100..200]), mean(&run.strehl[600..]));
+            println!(
+                "{label}, seed {seed}: Strehl over frames 100..200 {a:.3}, over the last 400 {b:.3}; DM phase: mean {:.2} rad inside 0.8 of the radius, RMS {:.2} rad beyond 0.93; RMS per radial order {}",
+                mean(&inner),
+                mean(&rim).sqrt(),
+                order_power
+                    .iter()
+                    .map(|(n, (p, k))| format!("{n}:{:.2}", (p / *k as f64).sqrt()))
+                    .collect::<Vec<_>>()
+                    .join(" ")
+            );
+            early += a / 3.0;
+            late += b / 3.0;
         }
-        let (a, b) = (mean(&run.strehl[200..400]), mean(&run.strehl[600..]));
-        println!(
-            "seed {seed}: Strehl over frames 200..400 {a:.3}, over the last 400 {b:.3}; DM phase: mean {:.2} rad inside 0.8 of the radius, RMS {:.2} rad on the rim; RMS per radial order {}",
-            mean(&inner),
-            mean(&rim).sqrt(),
-            order_power
-                .iter()
-                .map(|(n, (p, k))| format!("{n}:{:.2}", (p / *k as f64).sqrt()))
-                .collect::<Vec<_>>()
-                .join(" ")
-        );
-        early += a / 3.0;
-        late += b / 3.0;
-    }
+        (early, late)
+    };
+    let (control_early, control_late) = windows(&paper_system_with_binning(1), "60-pixel camera");
+    assert!(
+        control_late > control_early - 0.02,
+        "the control falls from {control_early:.3} to {control_late:.3}: no threshold to judge by"
+    );
+    let (early, late) = windows(&paper_system(), "the paper's 30-pixel camera");
     assert!(
         late > early - 0.02,
         "the pyramid alone falls from {early:.3} to {late:.3}"
+    );
+    assert!(
+        early > control_early - 0.1,
+        "the paper's system converges to {early:.3} only, the control to {control_early:.3}"
     );
 }
