@@ -114,7 +114,9 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
          that only the lantern sees; gain {gain}, leak {leak}, f_cutoff {cutoff} Hz; D/r0 given at {r0_nm:.0} nm (the \
          paper's code: 500 nm); the lantern's reconstructors read {ports}; {reference}; the gradient solve starts each frame from {gradient_start}. Eventual Strehl at the lantern's \
          entrance (mean of the last 400 frames, or the last 40 % of shorter runs), and the loop's own sensitivity: how far the pyramid alone's \
-         eventual Strehl moves when its DM's tip starts {tip:e} rad away from flat, which changes nothing physical (docs/closed-loop.md). \
+         eventual Strehl moves when its DM's tip starts {tip:e} rad away from flat, which changes nothing physical: large where \
+         the paper's 400-mode DM drifts at the pupil's rim behind its 30-pixel pyramid camera, so that the pyramid alone's Strehl \
+         falls over the run (docs/closed-loop.md, \"The pyramid alone drifts\"). \
          One seed does not resolve differences between configurations of a few times that size:\n\n{table}\n\
          {figures}\
          Per frame (all runs, in parallel on every core): {:.2} ms, of which pyramid {:.2}, DM {:.2}, \
