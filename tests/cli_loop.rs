@@ -757,3 +757,30 @@ fn each_photon_level_reads_its_own_network() {
     assert_eq!(malformed.status.code(), Some(2), "a clap usage error");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Every run's `strehl_drift` in summary.json is its eventual Strehl (the last 40 % of a short
+/// run) minus its mean over the 100 frames from the lantern's start, recomputed here from
+/// strehl.csv; null where the run is too short for both windows.
+#[test]
+fn each_run_reports_how_far_its_strehl_drifts() {
+    let dir = scratch("cli-loop-drift");
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    let out = dir.join("long");
+    succeeds(run_loop(&config, &out, &["--configs", "single", "--frames", "300"]));
+    let summary = summary_of(&out);
+    let drift = summary["runs"][0]["strehl_drift"].as_f64().unwrap();
+    let csv = std::fs::read_to_string(out.join("strehl.csv")).unwrap();
+    let strehl: Vec<f64> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.rsplit(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert_eq!(strehl.len(), 300);
+    let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
+    let expected = mean(&strehl[180..]) - mean(&strehl[10..110]);
+    assert!((drift - expected).abs() < 1e-6, "{drift} against {expected}");
+    let short = dir.join("short");
+    succeeds(run_loop(&config, &short, &["--configs", "single"]));
+    assert!(summary_of(&short)["runs"][0]["strehl_drift"].is_null());
+}

@@ -548,3 +548,41 @@ pub fn eventual_strehl(strehl: &[f64]) -> f64 {
     let tail = &strehl[strehl.len().saturating_sub(eventual_frames(strehl.len()))..];
     tail.iter().sum::<f64>() / tail.len() as f64
 }
+
+/// Frames of the window after the loop has settled that [`strehl_drift`] compares with the
+/// eventual one.
+pub const DRIFT_WINDOW_FRAMES: usize = 100;
+
+/// How far a run's Strehl moves from the [`DRIFT_WINDOW_FRAMES`] frames from `settled_frame` on
+/// to its eventual window: the eventual Strehl minus that window's mean. Near zero for a loop in
+/// a steady state; negative where it drifts (the paper's 400-mode DM behind its 30-pixel pyramid
+/// camera, docs/closed-loop.md, "The pyramid alone drifts"). `None` when the window does not end
+/// before the eventual one begins.
+pub fn strehl_drift(strehl: &[f64], settled_frame: usize) -> Option<f64> {
+    let end = settled_frame + DRIFT_WINDOW_FRAMES;
+    if end > strehl.len().saturating_sub(eventual_frames(strehl.len())) {
+        return None;
+    }
+    let settled = strehl[settled_frame..end].iter().sum::<f64>() / DRIFT_WINDOW_FRAMES as f64;
+    Some(eventual_strehl(strehl) - settled)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A steady run does not drift; a linear fall of `r` a frame drifts by `r` times the
+    /// distance between the two windows' centres; a run too short for both windows gives none.
+    #[test]
+    fn strehl_drift_is_the_eventual_window_minus_the_settled_one() {
+        assert!(strehl_drift(&[0.8; 1000], 100).unwrap().abs() < 1e-14);
+        let rate = 1e-4;
+        let falling: Vec<f64> = (0..1000).map(|f| 0.9 - rate * f as f64).collect();
+        // Centres at frames 149.5 and 799.5.
+        let drift = strehl_drift(&falling, 100).unwrap();
+        assert!((drift + rate * 650.0).abs() < 1e-12, "{drift}");
+        // 300 frames: the eventual window is the last 120, from frame 180, after 100..200 ends.
+        assert_eq!(strehl_drift(&falling[..300], 100), None);
+        assert!(strehl_drift(&falling[..350], 100).is_some());
+    }
+}

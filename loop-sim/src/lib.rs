@@ -24,7 +24,8 @@ pub mod turbulence;
 pub mod von_karman;
 
 pub use closed_loop::{
-    AoSystem, Configuration, ControlSpec, GuardFrames, LoopRun, StageTimes, eventual_frames, eventual_strehl,
+    AoSystem, Configuration, ControlSpec, DRIFT_WINDOW_FRAMES, GuardFrames, LoopRun, StageTimes, eventual_frames,
+    eventual_strehl, strehl_drift,
 };
 pub use error::{LoopError, Result};
 pub use lantern_calib;

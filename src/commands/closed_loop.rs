@@ -15,7 +15,8 @@ use lantern_loop::pyramid_calibration::PyramidReconstructor;
 use lantern_loop::scenario::NetworkAtPhotons;
 use lantern_loop::turbulence::InfinitePhaseScreen;
 use lantern_loop::{
-    AoSystem, Configuration, GradientStart, Latency, LoopRun, PhotonBudget, Scenario, StageTimes, eventual_strehl,
+    AoSystem, Configuration, DRIFT_WINDOW_FRAMES, GradientStart, Latency, LoopRun, PhotonBudget, Scenario, StageTimes,
+    eventual_strehl, strehl_drift,
 };
 use lantern_model::model_file::load_model;
 use lantern_model::{Injection, LanternModel, PortFlux, Reconstructor};
@@ -512,6 +513,7 @@ pub fn write_study(out: &Path, scenario: &Scenario, configs: &[String], study: &
                 "pyramid_photons": r.run.pyramid_photons,
                 "d_over_r0_at_sensing": scenario.turbulence.d_over_r0_at_sensing(&scenario.telescope, r.d_over_r0).ok(),
                 "eventual_strehl": eventual_strehl(&r.run.strehl),
+                "strehl_drift": strehl_drift(&r.run.strehl, scenario.control.lantern_start_frame),
                 "frames": r.run.strehl.len(),
                 "lantern_frames": r.run.lantern_frames,
                 "mean_lantern_misfit": r.run.mean_lantern_misfit,
@@ -848,6 +850,35 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
             );
         }
     }
+    print_pyramid_drift(&study, scenario.control.lantern_start_frame);
     println!("wrote {}", args.out.display());
     Ok(())
+}
+
+/// A pyramid-alone run whose Strehl falls by more than this from the frames after the loop has
+/// settled to its eventual window is reported as drifting.
+const DRIFT_REPORTED: f64 = 0.02;
+
+/// Says how many pyramid-alone runs drift ([`strehl_drift`] below `-DRIFT_REPORTED` from
+/// `settled_frame`), and the largest fall: their eventual Strehl, and every difference from
+/// them, depends on the run's length.
+fn print_pyramid_drift(study: &LoopStudy, settled_frame: usize) {
+    let drifts: Vec<f64> = study
+        .runs
+        .iter()
+        .filter(|r| r.config == "single")
+        .filter_map(|r| strehl_drift(&r.run.strehl, settled_frame))
+        .collect();
+    let falling = drifts.iter().filter(|&&d| d < -DRIFT_REPORTED).count();
+    if falling > 0 {
+        let worst = drifts.iter().copied().fold(f64::INFINITY, f64::min);
+        println!(
+            "the pyramid alone is not stationary: in {falling} of {} runs its Strehl falls by more than {DRIFT_REPORTED} from frames \
+             {settled_frame}..{} to the eventual window (by up to {:.3}; strehl_drift in summary.json; docs/closed-loop.md, \
+             \"The pyramid alone drifts\")",
+            drifts.len(),
+            settled_frame + DRIFT_WINDOW_FRAMES,
+            -worst
+        );
+    }
 }
