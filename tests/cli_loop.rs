@@ -29,6 +29,14 @@ nolls = [4]
 rad = [0.3]
 "#;
 
+/// A scratch folder named `name` holding the small scenario, and the scenario's path.
+fn small_scenario(name: &str) -> (std::path::PathBuf, std::path::PathBuf) {
+    let dir = scratch(name);
+    let config = dir.join("small.toml");
+    std::fs::write(&config, SMALL).unwrap();
+    (dir, config)
+}
+
 /// A run's `summary.json`.
 fn summary_of(out: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap()
@@ -78,9 +86,7 @@ fn train_one_epoch(model: &std::path::Path, out: &std::path::Path, samples: usiz
 
 #[test]
 fn loop_runs_with_the_command_lines_overrides() {
-    let dir = scratch("loop");
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
+    let (dir, config) = small_scenario("loop");
     let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
     let (model, net, out) = (dir.join("m.npz"), dir.join("net.npz"), dir.join("out"));
     succeeds(lantern(&[
@@ -259,9 +265,7 @@ fn a_model_with_a_dark_pupil_is_refused() {
     use lantern_model::LanternModel;
     use lantern_model::model_file::{load_model, save_model};
 
-    let dir = scratch("loop-dark-pupil");
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
+    let (dir, config) = small_scenario("loop-dark-pupil");
     let model = common::build_model(&dir, 24);
     let built = load_model(&model).unwrap();
     let negated: Vec<f64> = built.pupil_amplitude().iter().map(|a| -a).collect();
@@ -295,9 +299,7 @@ fn a_model_with_a_dark_pupil_is_refused() {
 /// with one thread and with two.
 #[test]
 fn the_loop_does_not_depend_on_the_thread_count() {
-    let dir = scratch("loop-threads");
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
+    let (dir, config) = small_scenario("loop-threads");
     let run = |threads: &str| {
         let out = dir.join(format!("out-{threads}"));
         let args = [
@@ -338,9 +340,7 @@ fn the_loop_does_not_depend_on_the_thread_count() {
 /// cell's mean and standard error are those of the CSV's runs; a photon level of 0 is refused.
 #[test]
 fn seeds_and_photon_levels_run_the_whole_matrix() {
-    let dir = scratch("loop-matrix");
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
+    let (dir, config) = small_scenario("loop-matrix");
     let out = dir.join("out");
     let args = |photons: &str| {
         vec![
@@ -477,9 +477,7 @@ fn seeds_and_photon_levels_run_the_whole_matrix() {
 /// another pupil is refused in one line that says why.
 #[test]
 fn a_truth_lantern_that_is_not_the_model_is_set_aside_or_refused() {
-    let dir = scratch("loop-truth");
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
+    let (dir, config) = small_scenario("loop-truth");
     let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
     let model = common::build_model(&dir, 24);
     let ideal = |pixels: &str, seed: &str, name: &str| {
@@ -539,9 +537,7 @@ fn a_truth_lantern_that_is_not_the_model_is_set_aside_or_refused() {
 /// how many), so its runs differ from the noise-free level's; a share outside (0, 1) is refused.
 #[test]
 fn a_shared_photon_budget_puts_photon_noise_on_the_pyramid() {
-    let dir = scratch("loop-budget");
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
+    let (dir, config) = small_scenario("loop-budget");
     let out = dir.join("out");
     let run = |share: &str| {
         let rest = ["--configs", "single,linear", "--frames", "30", "--seeds", "1"];
@@ -628,9 +624,7 @@ fn the_gradient_noise_stop_acts_only_on_noisy_ports() {
 /// absolute intensities or at another photon level, and a malformed `--net-at`.
 #[test]
 fn each_photon_level_reads_its_own_network() {
-    let dir = scratch("loop-net-at");
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
+    let (dir, config) = small_scenario("loop-net-at");
     let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
     let model = common::build_model(&dir, 24);
     let (first, second, absolute) = (dir.join("a.npz"), dir.join("b.npz"), dir.join("abs.npz"));
@@ -763,9 +757,7 @@ fn each_photon_level_reads_its_own_network() {
 /// strehl.csv; null where the run is too short for both windows.
 #[test]
 fn each_run_reports_how_far_its_strehl_drifts() {
-    let dir = scratch("cli-loop-drift");
-    let config = dir.join("small.toml");
-    std::fs::write(&config, SMALL).unwrap();
+    let (dir, config) = small_scenario("cli-loop-drift");
     let out = dir.join("long");
     succeeds(run_loop(&config, &out, &["--configs", "single", "--frames", "300"]));
     let summary = summary_of(&out);
