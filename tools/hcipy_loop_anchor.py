@@ -13,6 +13,7 @@ for v in ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR
 import sys, time
 import numpy as np
 import hcipy as hp
+from hcipy_push_pull import command_matrix
 
 D, n, wl = 10.0, 120, 1.55e-6
 frames = int(sys.argv[1]) if len(sys.argv) > 1 else 40
@@ -42,16 +43,7 @@ def measure(w):
 
 ref = measure(wf)
 t0 = time.perf_counter()
-amp = 0.01
-im = []
-for k in range(300):
-    dm.flatten(); dm.actuators[k] = amp
-    sp = measure(dm.forward(wf))
-    dm.actuators[k] = -amp
-    sm = measure(dm.forward(wf))
-    im.append((sp - sm) / (2 * amp))
-dm.flatten()
-cm = hp.inverse_tikhonov(np.array(im).T, rcond=1e-3)
+cm = command_matrix(dm, measure, wf, 0.01)
 t_im = time.perf_counter() - t0
 
 r0 = D / 8.0

@@ -15,6 +15,7 @@ for v in ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR
 import sys
 import numpy as np
 import hcipy as hp
+from hcipy_push_pull import command_matrix
 
 pixels = int(sys.argv[1])
 frames = int(sys.argv[2]) if len(sys.argv) > 2 else 2000
@@ -46,16 +47,7 @@ def measure(w):
 # The DM's surface is half the phase it adds (reflection): a probe of 0.01 rad of phase.
 probe = 0.01 / (2 * k)
 reference = measure(wf)
-columns = []
-for j in range(dm.num_actuators):
-    dm.flatten()
-    dm.actuators[j] = probe
-    plus = measure(dm.forward(wf))
-    dm.actuators[j] = -probe
-    minus = measure(dm.forward(wf))
-    columns.append((plus - minus) / (2 * probe))
-dm.flatten()
-command = hp.inverse_tikhonov(np.array(columns).T, rcond=1e-3)
+command = command_matrix(dm, measure, wf, probe)
 
 cn2 = hp.Cn_squared_from_fried_parameter(D / 8.0, wl)
 windows = [(100, 200), (200, 400), (800, 1000), (1800, 2000), (2800, 3000)]
