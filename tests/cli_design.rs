@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{assert_refused, lantern, scratch};
+use common::{assert_refused, lantern, lantern_then, scratch};
 
 /// A quick study: the paper's lantern, cladding radius and f-number free, on ideal lanterns.
 const STUDY: &str = r#"
@@ -39,16 +39,8 @@ samples = 5
 
 /// `lantern design optimize --config CONFIG --out OUT` and the `extra` flags.
 fn optimize(config: &std::path::Path, out: &std::path::Path, extra: &[&str]) -> std::process::Output {
-    let mut args = vec![
-        "design",
-        "optimize",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    lantern(&args)
+    let (config, out) = (config.to_str().unwrap(), out.to_str().unwrap());
+    lantern_then(&["design", "optimize", "--config", config, "--out", out], extra)
 }
 
 fn json(path: &std::path::Path) -> serde_json::Value {

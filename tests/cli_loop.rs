@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{assert_refused, lantern, scratch};
+use common::{assert_refused, lantern, lantern_then, scratch};
 
 /// A 48-pixel pupil, a 20-mode DM, the lantern's model on 24 pixels.
 const SMALL: &str = r#"
@@ -44,15 +44,8 @@ fn summary_of(out: &std::path::Path) -> serde_json::Value {
 
 /// `lantern loop --config CONFIG --out OUT` with `rest`.
 fn run_loop(config: &std::path::Path, out: &std::path::Path, rest: &[&str]) -> std::process::Output {
-    let mut args = vec![
-        "loop",
-        "--config",
-        config.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(rest);
-    lantern(&args)
+    let (config, out) = (config.to_str().unwrap(), out.to_str().unwrap());
+    lantern_then(&["loop", "--config", config, "--out", out], rest)
 }
 
 fn succeeds(out: std::process::Output) -> String {
@@ -60,11 +53,11 @@ fn succeeds(out: std::process::Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
-/// `lantern nn train` for one epoch on `samples` frames of `model` (a sixth as many to test),
-/// flux-matched or on absolute intensities, into `out`.
-fn train_one_epoch(model: &std::path::Path, out: &std::path::Path, samples: usize, flux_matched: bool) {
+/// `lantern nn train` for one epoch on `samples` frames of `model` (a sixth as many to test) into
+/// `out`, with the training options `extra` (`--flux-matched`, `--photons P`).
+fn train_one_epoch(model: &std::path::Path, out: &std::path::Path, samples: usize, extra: &[&str]) {
     let (samples, tests) = (samples.to_string(), (samples / 6).max(1).to_string());
-    let mut args = vec![
+    let args = [
         "nn",
         "train",
         "--model",
@@ -78,10 +71,7 @@ fn train_one_epoch(model: &std::path::Path, out: &std::path::Path, samples: usiz
         "--out",
         out.to_str().unwrap(),
     ];
-    if flux_matched {
-        args.push("--flux-matched");
-    }
-    succeeds(lantern(&args));
+    succeeds(lantern_then(&args, extra));
 }
 
 #[test]
@@ -97,7 +87,7 @@ fn loop_runs_with_the_command_lines_overrides() {
         "--out",
         &s(&model),
     ]));
-    train_one_epoch(&model, &net, 300, true);
+    train_one_epoch(&model, &net, 300, &["--flux-matched"]);
     let printed = succeeds(lantern(&[
         "loop",
         "--config",
@@ -229,7 +219,7 @@ fn loop_runs_with_the_command_lines_overrides() {
 
     // A network trained on absolute intensities does not read what the loop feeds it.
     let absolute = dir.join("absolute.npz");
-    train_one_epoch(&model, &absolute, 100, false);
+    train_one_epoch(&model, &absolute, 100, &[]);
     assert_refused(
         &lantern(&[
             "loop",
@@ -628,9 +618,9 @@ fn each_photon_level_reads_its_own_network() {
     let s = |p: &std::path::Path| p.to_str().unwrap().to_owned();
     let model = common::build_model(&dir, 24);
     let (first, second, absolute) = (dir.join("a.npz"), dir.join("b.npz"), dir.join("abs.npz"));
-    train_one_epoch(&model, &first, 300, true);
-    train_one_epoch(&model, &second, 120, true);
-    train_one_epoch(&model, &absolute, 120, false);
+    train_one_epoch(&model, &first, 300, &["--flux-matched"]);
+    train_one_epoch(&model, &second, 120, &["--flux-matched"]);
+    train_one_epoch(&model, &absolute, 120, &[]);
     let nn_strehl = |name: &str, networks: &[&str]| {
         let out = dir.join(name);
         let mut rest = vec![
@@ -697,19 +687,8 @@ fn each_photon_level_reads_its_own_network() {
     );
     // A network trained at 200 photons serves that level and is refused for another.
     let trained_200 = dir.join("c.npz");
+    train_one_epoch(&model, &trained_200, 60, &["--flux-matched", "--photons", "200"]);
     let (model_path, out) = (s(&model), s(&trained_200));
-    let train = [
-        "nn",
-        "train",
-        "--model",
-        &model_path,
-        "--samples",
-        "60",
-        "--test-samples",
-        "10",
-    ];
-    let options = ["--epochs", "1", "--flux-matched", "--photons", "200", "--out", &out];
-    succeeds(lantern(&[&train[..], &options[..]].concat()));
     let with_levels = |levels: &str, at: &str| {
         let rest = [
             "--configs",
@@ -775,4 +754,5 @@ fn each_run_reports_how_far_its_strehl_drifts() {
     let short = dir.join("short");
     succeeds(run_loop(&config, &short, &["--configs", "single"]));
     assert!(summary_of(&short)["runs"][0]["strehl_drift"].is_null());
+    std::fs::remove_dir_all(&dir).unwrap();
 }

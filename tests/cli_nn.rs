@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{assert_refused, build_model, lantern, scratch};
+use common::{assert_refused, build_model, lantern, lantern_then, scratch};
 use lantern_calib::NeuralReconstructor;
 use lantern_model::Reconstructor;
 
@@ -67,17 +67,8 @@ fn train_recon_and_study_with_the_network() {
     common::write_f64(&y, &[4, 19], &frames);
     let out = dir.join("c.npy");
     let recon = |extra: &[&str]| {
-        let mut args = vec![
-            "recon",
-            "--model",
-            m,
-            "--intensities",
-            y.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ];
-        args.extend_from_slice(extra);
-        lantern(&args)
+        let (y, out) = (y.to_str().unwrap(), out.to_str().unwrap());
+        lantern_then(&["recon", "--model", m, "--intensities", y, "--out", out], extra)
     };
     let run = recon(&["--method", "nn", "--net", weights.to_str().unwrap()]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));

@@ -142,6 +142,15 @@ pub struct NetworkAtPhotons {
     pub network: PathBuf,
 }
 
+/// The first photon level that two of `networks` share, if any.
+pub fn repeated_photon_level(networks: &[NetworkAtPhotons]) -> Option<f64> {
+    networks
+        .iter()
+        .enumerate()
+        .find(|(i, at)| networks[..*i].iter().any(|o| o.photons == at.photons))
+        .map(|(_, at)| at.photons)
+}
+
 /// The warm start of the loop's gradient solve (a local Levenberg-Marquardt fit of the model to
 /// the ports, which ends in the basin it starts in).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -277,24 +286,21 @@ impl Scenario {
         if let Some(photons) = self.lantern.photons {
             require_positive("lantern", "photons", photons, "photons per frame > 0")?;
         }
-        for (i, at) in self.lantern.networks_at_photons.iter().enumerate() {
+        for at in &self.lantern.networks_at_photons {
             require_positive(
                 "lantern",
                 "networks_at_photons.photons",
                 at.photons,
                 "photons per frame > 0",
             )?;
-            if self.lantern.networks_at_photons[..i]
-                .iter()
-                .any(|o| o.photons == at.photons)
-            {
-                return Err(parameter_error(
-                    "lantern",
-                    "networks_at_photons.photons",
-                    at.photons,
-                    "one network a photon level",
-                ));
-            }
+        }
+        if let Some(photons) = repeated_photon_level(&self.lantern.networks_at_photons) {
+            return Err(parameter_error(
+                "lantern",
+                "networks_at_photons.photons",
+                photons,
+                "one network a photon level",
+            ));
         }
         if let Some(share) = self.lantern.photon_share {
             crate::PhotonBudget::new(self.lantern.photons.unwrap_or(1.0), share)?;

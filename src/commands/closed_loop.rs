@@ -12,7 +12,7 @@ use lantern_loop::modal_dm::ModalDm;
 use lantern_loop::pupil::Pupil;
 use lantern_loop::pyramid::ModulatedPyramid;
 use lantern_loop::pyramid_calibration::PyramidReconstructor;
-use lantern_loop::scenario::NetworkAtPhotons;
+use lantern_loop::scenario::{NetworkAtPhotons, repeated_photon_level};
 use lantern_loop::turbulence::InfinitePhaseScreen;
 use lantern_loop::{
     AoSystem, Configuration, DRIFT_WINDOW_FRAMES, GradientStart, Latency, LoopRun, PhotonBudget, Scenario, StageTimes,
@@ -360,11 +360,11 @@ pub fn study(
     } else {
         PortFlux::Absolute
     };
-    let all_networks = networks
+    let mut all_networks = networks
         .default
         .into_iter()
         .chain(networks.at_photons.iter().map(|(_, n)| n));
-    if flux.is_matched() && all_networks.into_iter().any(|net| net.matched_flux().is_none()) {
+    if flux.is_matched() && all_networks.any(|net| net.matched_flux().is_none()) {
         return Err(CliError::Usage(
             "the network reads absolute port intensities but the loop feeds them scaled to the flat flux (lantern.normalise_flux): train it with `lantern nn train --flux-matched`"
                 .into(),
@@ -690,13 +690,12 @@ pub fn scenario_with(args: &LoopArgs) -> Result<Scenario, CliError> {
     if let Some(t) = &args.truth_model {
         scenario.lantern.truth_model = Some(t.clone());
     }
-    for (i, at) in args.net_at.iter().enumerate() {
-        if args.net_at[..i].iter().any(|o| o.photons == at.photons) {
-            return Err(CliError::Usage(format!(
-                "--net-at: the photon level {} is given twice",
-                at.photons
-            )));
-        }
+    if let Some(photons) = repeated_photon_level(&args.net_at) {
+        return Err(CliError::Usage(format!(
+            "--net-at: the photon level {photons} is given twice"
+        )));
+    }
+    for at in &args.net_at {
         let networks = &mut scenario.lantern.networks_at_photons;
         networks.retain(|n| n.photons != at.photons);
         networks.push(at.clone());
@@ -713,12 +712,13 @@ pub fn run(args: &LoopArgs) -> Result<(), CliError> {
     let net_path = args.net.clone().or_else(|| scenario.lantern.network.clone());
     let network = load_optional_network(net_path.as_deref(), &model)?;
     // Loaded only where a configuration reads them.
-    let reads_network = reads_network(&scenario, &args.configs);
-    let at_photons = scenario
-        .lantern
-        .networks_at_photons
+    let per_level: &[NetworkAtPhotons] = if reads_network(&scenario, &args.configs) {
+        &scenario.lantern.networks_at_photons
+    } else {
+        &[]
+    };
+    let at_photons = per_level
         .iter()
-        .filter(|_| reads_network)
         .map(|n| {
             let network = load_network(&n.network, &model)?;
             match network.training_photons() {

@@ -24,6 +24,11 @@ pub fn lantern_with_env(args: &[&str], env: &[(&str, Option<&str>)]) -> Output {
     command.output().expect("the binary runs")
 }
 
+/// The binary run with `args` and then `extra`.
+pub fn lantern_then(args: &[&str], extra: &[&str]) -> Output {
+    lantern(&[args, extra].concat())
+}
+
 /// A fresh scratch folder for one test.
 pub fn scratch(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("lantern-cli-{name}-{}", std::process::id()));
