@@ -936,8 +936,8 @@ fn a_reference_through_an_inexact_pyramid_model_still_stops_the_drift() {
 /// frames 100..200 to the last 400 (measured: the control 0.865 and 0.867 in means over the
 /// seeds, the paper's system 0.812 and 0.737), converged to within 0.1 of the control's level.
 /// The DM's shape at the end (mean phase inside 0.8 of the radius, RMS beyond 0.93, RMS per
-/// radial order) is printed for both. This test asserts what should hold and fails today: about a
-/// minute on 2 cores (`cargo test --release -p lantern-loop --test closed_loop
+/// radial order) is printed for both. This test asserts what should hold and fails today: 10 s
+/// on 2 cores of an AMD EPYC (`cargo test --release -p lantern-loop --test closed_loop
 /// the_pyramid_alone_holds -- --ignored --nocapture`).
 #[test]
 #[ignore]
