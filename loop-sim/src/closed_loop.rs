@@ -199,6 +199,16 @@ impl Configuration<'_> {
     }
 }
 
+/// One frame of a run as [`AoSystem::run_observed`] shows it.
+pub struct FrameView<'a> {
+    pub frame: usize,
+    /// The pupil field at the lantern's entrance and the science camera (the NCPA included).
+    pub lantern_field: &'a [C64],
+    /// The pyramid's reconstruction of the residual, in DM commands (radians), before the
+    /// lantern path's offset is added.
+    pub pyramid_reading: &'a [f64],
+}
+
 /// Wall time spent in each stage of a run, in seconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct StageTimes {
@@ -371,10 +381,23 @@ impl AoSystem {
     /// copy of the same realisation); `progress` is called after every frame.
     pub fn run(
         &self,
+        screen: InfinitePhaseScreen,
+        config: Configuration,
+        control: &ControlSpec,
+        progress: &(dyn Fn() + Sync),
+    ) -> Result<LoopRun> {
+        self.run_observed(screen, config, control, progress, &mut |_| ())
+    }
+
+    /// [`Self::run`], showing `observe` each frame's field at the lantern and the pyramid's
+    /// reading ([`FrameView`]) before the controller acts on them.
+    pub fn run_observed(
+        &self,
         mut screen: InfinitePhaseScreen,
         config: Configuration,
         control: &ControlSpec,
         progress: &(dyn Fn() + Sync),
+        observe: &mut dyn FnMut(FrameView),
     ) -> Result<LoopRun> {
         let control = control.validated()?;
         let pixels = self.pupil.amplitude.len();
@@ -450,6 +473,12 @@ impl AoSystem {
                 *r += n;
             }
             self.pupil.field_into(&residual, &mut field);
+            // An observer's time counts with the science camera's, off the real-time path.
+            observe(FrameView {
+                frame,
+                lantern_field: &field,
+                pyramid_reading: &error,
+            });
             lap(&mut t.strehl, &mut clock);
             if let Configuration::Multi(reconstructor) = config
                 && frame + FLUX_WINDOW_FRAMES >= control.lantern_start_frame

@@ -24,8 +24,8 @@ pub mod turbulence;
 pub mod von_karman;
 
 pub use closed_loop::{
-    AoSystem, Configuration, ControlSpec, DRIFT_WINDOW_FRAMES, GuardFrames, LoopRun, StageTimes, eventual_frames,
-    eventual_strehl, strehl_drift,
+    AoSystem, Configuration, ControlSpec, DRIFT_WINDOW_FRAMES, FrameView, GuardFrames, LoopRun, StageTimes,
+    eventual_frames, eventual_strehl, strehl_drift,
 };
 pub use error::{LoopError, Result};
 pub use lantern_calib;

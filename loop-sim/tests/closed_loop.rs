@@ -13,6 +13,7 @@ use lantern_loop::scenario::{NcpaSpec, TurbulenceSpec};
 use lantern_loop::turbulence::InfinitePhaseScreen;
 use lantern_model::ideal_lantern::IdealLanternSpec;
 use lantern_model::{Injection, LanternModel, LanternOptics, Reconstructor};
+use num_complex::Complex64 as C64;
 
 const PUPIL: usize = 40;
 const FOCUS: usize = 2; // DM mode index of Noll 4.
@@ -1010,4 +1011,173 @@ fn the_pyramid_alone_holds_a_stationary_strehl_on_the_paper_system() {
         early > control_early - 0.1,
         "the paper's system converges to {early:.3} only, the control to {control_early:.3}"
     );
+}
+
+/// Mean on-axis Strehl of `fields` (pupil fields on `amplitude`'s grid) after a static correction
+/// `c` of the DM modes whose phases are `modes`, and its gradient in `c`:
+/// `S(c) = mean |sum_x E(x) exp(-i c.Z(x))|^2 / |sum_x A(x)|^2`.
+fn mean_strehl_after(fields: &[Vec<C64>], amplitude: &[f64], modes: &[Vec<f64>], c: &[f64]) -> (f64, Vec<f64>) {
+    let norm = amplitude.iter().sum::<f64>().powi(2) * fields.len() as f64;
+    let correction: Vec<C64> = (0..amplitude.len())
+        .map(|x| C64::from_polar(1.0, -modes.iter().zip(c).map(|(z, c)| c * z[x]).sum::<f64>()))
+        .collect();
+    let (mut strehl, mut gradient) = (0.0, vec![0.0; c.len()]);
+    for field in fields {
+        let corrected: Vec<C64> = field.iter().zip(&correction).map(|(e, k)| e * k).collect();
+        let total: C64 = corrected.iter().sum();
+        strehl += total.norm_sqr() / norm;
+        for (g, z) in gradient.iter_mut().zip(modes) {
+            // dF/dc = -i sum_x Z(x) E(x) exp(-i c.Z(x)); dS/dc = 2 Re(conj(F) dF/dc).
+            let derivative: C64 = corrected.iter().zip(z).map(|(e, z)| e * z).sum::<C64>() * C64::new(0.0, -1.0);
+            *g += 2.0 * (total.conj() * derivative).re / norm;
+        }
+    }
+    (strehl, gradient)
+}
+
+/// The static correction of the DM modes `modes` that maximises the mean Strehl of `fields`
+/// (gradient ascent from no correction, the step grown on success and halved on failure).
+fn strehl_optimal_correction(fields: &[Vec<C64>], amplitude: &[f64], modes: &[Vec<f64>]) -> Vec<f64> {
+    let mut c = vec![0.0; modes.len()];
+    let (mut best, mut gradient) = mean_strehl_after(fields, amplitude, modes, &c);
+    let mut step = 0.05;
+    while step > 1e-5 {
+        let norm = gradient.iter().map(|g| g * g).sum::<f64>().sqrt();
+        let trial: Vec<f64> = c.iter().zip(&gradient).map(|(c, g)| c + step * g / norm).collect();
+        let (strehl, g) = mean_strehl_after(fields, amplitude, modes, &trial);
+        if strehl > best {
+            (c, best, gradient) = (trial, strehl, g);
+            step *= 1.5;
+        } else {
+            step *= 0.5;
+        }
+    }
+    c
+}
+
+/// Behind the pyramid alone, the residual's halo does not bias the lantern on average: the
+/// lantern's reading of its modes (the loop's flux-matched fit from flat), averaged over frames
+/// 100..1000, is the static correction that maximises the mean Strehl of those frames, to within
+/// the goal's 0.005 of Strehl, at D/r0 = 16 and 32 (1.55 um), where the halo is large. The
+/// paper's DM with the 60-pixel camera, so that the pyramid loop holds a steady state (3 seeds).
+/// What the halo does to the lantern is printed: the lantern's disagreement with the pyramid
+/// `d = l - p` over the sensed modes, its RMS about its mean, its autocorrelation, and how much
+/// of it low passes at 30, 3 and 0.3 Hz let through (docs/closed-loop.md, "What the halo costs
+/// the lantern"). About 2 minutes on 2 cores of an AMD EPYC (`cargo test --release -p
+/// lantern-loop --test closed_loop the_lanterns_mean_reading -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn the_lanterns_mean_reading_under_the_halo_is_the_strehl_optimal_correction() {
+    let system = paper_system_with_binning(1);
+    let sensed = system.lantern.sensed_dm_modes();
+    let modes: Vec<Vec<f64>> = sensed
+        .iter()
+        .map(|&j| {
+            let mut commands = vec![0.0; system.dm.n_modes()];
+            commands[j] = 1.0;
+            let mut phase = vec![0.0; system.pupil.amplitude.len()];
+            system.dm.phase_into(&commands, &mut phase);
+            phase
+        })
+        .collect();
+    let flat = vec![0.0; system.lantern.model().n_modes()];
+    let mean_of = |rows: &[Vec<f64>]| -> Vec<f64> {
+        (0..rows[0].len())
+            .map(|j| rows.iter().map(|r| r[j]).sum::<f64>() / rows.len() as f64)
+            .collect()
+    };
+    for d_over_r0 in [16.0, 32.0] {
+        let turbulence = TurbulenceSpec {
+            r0_wavelength_m: 1.55e-6,
+            ..TurbulenceSpec::default()
+        };
+        let spec = turbulence.screen(&system.pupil.spec, d_over_r0).unwrap();
+        std::thread::scope(|scope| {
+            let runs: Vec<_> = (1..=3u64)
+                .map(|seed| {
+                    let (system, spec, sensed, flat) = (&system, &spec, &sensed, &flat);
+                    scope.spawn(move || {
+                        let (mut fields, mut lantern, mut pyramid) = (Vec::new(), Vec::new(), Vec::new());
+                        let screen = InfinitePhaseScreen::new(spec, seed).unwrap();
+                        let control = ControlSpec::default();
+                        system
+                            .run_observed(screen, Configuration::Single, &control, &|| (), &mut |view| {
+                                if view.frame < control.lantern_start_frame {
+                                    return;
+                                }
+                                let ports = system.lantern.measure(view.lantern_field, None);
+                                let reading = system.lantern.to_dm(&system.lantern.fit_from(flat, &ports));
+                                lantern.push(sensed.iter().map(|&j| reading[j]).collect::<Vec<f64>>());
+                                pyramid.push(sensed.iter().map(|&j| view.pyramid_reading[j]).collect::<Vec<f64>>());
+                                fields.push(view.lantern_field.to_vec());
+                            })
+                            .unwrap();
+                        (seed, fields, lantern, pyramid)
+                    })
+                })
+                .collect();
+            for run in runs {
+                let (seed, fields, lantern, pyramid) = run.join().unwrap();
+                let amplitude = &system.pupil.amplitude;
+                let best = strehl_optimal_correction(&fields, amplitude, &modes);
+                let read = mean_of(&lantern);
+                let strehl = |c: &[f64]| mean_strehl_after(&fields, amplitude, &modes, c).0;
+                let (none, optimal, at_reading) = (strehl(&vec![0.0; modes.len()]), strehl(&best), strehl(&read));
+                let d: Vec<Vec<f64>> = lantern
+                    .iter()
+                    .zip(&pyramid)
+                    .map(|(l, p)| l.iter().zip(p).map(|(l, p)| l - p).collect())
+                    .collect();
+                let d_mean = mean_of(&d);
+                let centred: Vec<Vec<f64>> = d
+                    .iter()
+                    .map(|r| r.iter().zip(&d_mean).map(|(a, b)| a - b).collect())
+                    .collect();
+                let covariance = |lag: usize| {
+                    (lag..centred.len())
+                        .map(|t| {
+                            centred[t]
+                                .iter()
+                                .zip(&centred[t - lag])
+                                .map(|(a, b)| a * b)
+                                .sum::<f64>()
+                        })
+                        .sum::<f64>()
+                        / (centred.len() - lag) as f64
+                };
+                let passed = |cutoff_hz: f64| {
+                    let alpha = lantern_loop::temporal_filter::filter_alpha(cutoff_hz, 800.0);
+                    let mut low = vec![0.0; d_mean.len()];
+                    let mut power = 0.0;
+                    for row in &centred {
+                        for (y, x) in low.iter_mut().zip(row) {
+                            *y = alpha * *y + (1.0 - alpha) * x;
+                        }
+                        power += low.iter().map(|y| y * y).sum::<f64>();
+                    }
+                    (power / centred.len() as f64).sqrt()
+                };
+                println!(
+                    "D/r0 {d_over_r0}, seed {seed}: mean Strehl {none:.4} uncorrected, {optimal:.4} at the best static correction, {at_reading:.4} at the lantern's mean reading; d = l - p: RMS {:.3} rad about its mean, autocorrelation {}; through a low pass at 30 / 3 / 0.3 Hz {:.3} / {:.3} / {:.3} rad",
+                    covariance(0).sqrt(),
+                    [1, 10, 50, 100]
+                        .iter()
+                        .map(|&lag| format!("{lag}: {:.2}", covariance(lag) / covariance(0)))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                    passed(30.0),
+                    passed(3.0),
+                    passed(0.3)
+                );
+                assert!(
+                    at_reading > optimal - 0.005,
+                    "D/r0 {d_over_r0}, seed {seed}: the lantern's mean reading gives {at_reading:.4}, the best correction {optimal:.4}"
+                );
+                assert!(
+                    optimal > none + 0.005,
+                    "D/r0 {d_over_r0}, seed {seed}: nothing to correct ({none:.4} against {optimal:.4}): the test cannot tell"
+                );
+            }
+        });
+    }
 }
