@@ -204,8 +204,8 @@ pub struct FrameView<'a> {
     pub frame: usize,
     /// The pupil field at the lantern's entrance and the science camera (the NCPA included).
     pub lantern_field: &'a [C64],
-    /// The pyramid's reconstruction of the residual, in DM commands (radians), before the
-    /// lantern path's offset is added.
+    /// The pyramid's reconstruction of the residual (which does not hold the NCPA), in DM
+    /// commands (radians), before the lantern path's offset and the pyramid's reference enter.
     pub pyramid_reading: &'a [f64],
 }
 
