@@ -75,6 +75,23 @@ fn linear_of(model: &LanternModel) -> LinearReconstructor {
     LinearReconstructor::calibrate(model, 0.01, Regularisation::Cutoff { fraction: 1e-3 }).unwrap()
 }
 
+/// The linear reconstructor as `lantern loop` builds it: flux-matched push-pull of 0.01 rad,
+/// singular values below 1e-3 of the largest cut.
+fn loop_linear(model: &LanternModel) -> LinearReconstructor {
+    let cutoff = Regularisation::Cutoff { fraction: 1e-3 };
+    LinearReconstructor::calibrate_reading(model, 0.01, cutoff, PortFlux::Matched).unwrap()
+}
+
+/// The loop's gradient solve: flux-matched and local (no extra starts), started from the linear
+/// reading.
+fn loop_gradient_settings() -> lantern_model::gradient_retrieval::GradientSettings {
+    lantern_model::gradient_retrieval::GradientSettings {
+        flux: PortFlux::Matched,
+        extra_starts: 0,
+        ..Default::default()
+    }
+}
+
 /// A screen of `d_over_r0` at the sensing wavelength.
 fn screen(system: &AoSystem, d_over_r0: f64) -> InfinitePhaseScreen {
     let turbulence = TurbulenceSpec {
@@ -657,7 +674,7 @@ fn the_misfit_guard_sets_aside_a_reading_that_no_nearby_fit_explains() {
 /// multi-WFS DM holds at the end beyond the pyramid alone's), no guard setting a frame aside.
 #[test]
 fn the_lantern_corrects_a_large_ncpa_beyond_its_linear_range() {
-    use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+    use lantern_model::gradient_retrieval::GradientRetrieval;
     let mut system = system();
     let ncpa_rad = 0.8;
     system.ncpa = NcpaSpec {
@@ -667,14 +684,8 @@ fn the_lantern_corrects_a_large_ncpa_beyond_its_linear_range() {
     .phase(&system.pupil)
     .unwrap();
     let model = system.lantern.model().clone();
-    let cutoff = Regularisation::Cutoff { fraction: 1e-3 };
-    let linear = LinearReconstructor::calibrate_reading(&model, 0.01, cutoff, PortFlux::Matched).unwrap();
-    let settings = GradientSettings {
-        flux: PortFlux::Matched,
-        extra_starts: 0,
-        ..GradientSettings::default()
-    };
-    let gradient = GradientRetrieval::new(&model, settings, Some(&linear));
+    let linear = loop_linear(&model);
+    let gradient = GradientRetrieval::new(&model, loop_gradient_settings(), Some(&linear));
     let control = ControlSpec::default();
     let run = |config| system.run(screen(&system, 2.0), config, &control, &|| ()).unwrap();
     let single = run(Configuration::Single);
@@ -703,7 +714,7 @@ fn the_lantern_corrects_a_large_ncpa_beyond_its_linear_range() {
 /// and the loop's gradient solver reads 1.6e-3 rad RMS from them (measured; asserted below 1e-2).
 #[test]
 fn the_grey_pupil_rim_biases_the_lantern_by_little() {
-    use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+    use lantern_model::gradient_retrieval::GradientRetrieval;
     let pupil = Pupil::new(TelescopeSpec::default()).unwrap();
     assert_eq!((pupil.pixels(), pupil.spec.aperture_supersampling), (60, 6));
     let dm = ModalDm::new(&pupil, 30).unwrap();
@@ -717,12 +728,7 @@ fn the_grey_pupil_rim_biases_the_lantern_by_little() {
     let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
     let gap: Vec<f64> = signal.iter().zip(&flat).map(|(a, b)| a - b).collect();
     let relative = norm(&gap) / norm(&flat);
-    let settings = GradientSettings {
-        flux: PortFlux::Matched,
-        extra_starts: 0,
-        ..GradientSettings::default()
-    };
-    let reading = GradientRetrieval::new(&model, settings, None)
+    let reading = GradientRetrieval::new(&model, loop_gradient_settings(), None)
         .solve_from(&vec![0.0; m], &signal, &vec![1.0; signal.len()])
         .0;
     let rms = (reading.iter().map(|c| c * c).sum::<f64>() / m as f64).sqrt();
@@ -1070,17 +1076,11 @@ fn strehl_optimal_correction(fields: &[Vec<C64>], amplitude: &[f64], modes: &[Ve
 #[test]
 #[ignore]
 fn the_lanterns_mean_reading_under_the_halo_recovers_the_static_correction() {
-    use lantern_model::gradient_retrieval::{GradientRetrieval, GradientSettings};
+    use lantern_model::gradient_retrieval::GradientRetrieval;
     let system = paper_system_with_binning(1);
     let model = system.lantern.model().clone();
-    let cutoff = Regularisation::Cutoff { fraction: 1e-3 };
-    let linear = LinearReconstructor::calibrate_reading(&model, 0.01, cutoff, PortFlux::Matched).unwrap();
-    let settings = GradientSettings {
-        flux: PortFlux::Matched,
-        extra_starts: 0,
-        ..GradientSettings::default()
-    };
-    let gradient = GradientRetrieval::new(&model, settings, Some(&linear));
+    let linear = loop_linear(&model);
+    let gradient = GradientRetrieval::new(&model, loop_gradient_settings(), Some(&linear));
     let reconstructors: [(&str, &(dyn Reconstructor + Sync)); 2] = [("linear", &linear), ("gradient", &gradient)];
     let sensed = system.lantern.sensed_dm_modes();
     let modes: Vec<Vec<f64>> = sensed
