@@ -487,6 +487,93 @@ fn low_order_dm_halo_table() {
     }
 }
 
+/// The goal's first rule on this 30-mode system, D/r0 = 4 to 12 at the sensing wavelength: each
+/// lantern loop (the flux-matched linear reconstructor and the local gradient solve from it, as
+/// `lantern loop` runs them; noise free, the shipped guards, 1000 frames) ends at or above the
+/// pyramid alone minus 0.005, judged as `lantern loop`'s matrix judges a cell: its mean
+/// difference over seeds 1 to 5 is not below -0.005 by more than two standard errors; and at most
+/// 5 % of the cells (configuration, D/r0) hold a run in which the flux guard tripped. Prints each
+/// cell's mean, its standard error, its worst run, and the runs in which the flux guard tripped
+/// and in which any guard acted (docs/closed-loop.md, "Where the normalisation stops helping").
+/// It fails today on the trips: no cell loses, because the flux guard sets the lantern aside.
+/// Printed as well, the same without the flux guard and with a 0.3 Hz lantern path without it
+/// (docs/closed-loop.md). About 4 minutes on 2 cores of an AMD EPYC (`cargo test --release -p lantern-loop --test closed_loop
+/// the_lantern_loops_hold_the_30_mode_pyramid -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn the_lantern_loops_hold_the_30_mode_pyramid_alone_from_d_over_r0_4_to_12() {
+    use lantern_model::gradient_retrieval::GradientRetrieval;
+    let system = system();
+    let model = system.lantern.model().clone();
+    let linear = loop_linear(&model);
+    let gradient = GradientRetrieval::new(&model, loop_gradient_settings(), Some(&linear));
+    let shipped = ControlSpec::default();
+    let unlatched = ControlSpec {
+        lantern_flux_drop_max: f64::INFINITY,
+        ..shipped
+    };
+    let slow = ControlSpec {
+        cutoff_hz: 0.3,
+        ..unlatched
+    };
+    let (mut losing, mut tripped_cells, mut cells) = (Vec::new(), Vec::new(), 0usize);
+    for (label, control) in [
+        ("shipped", shipped),
+        ("no flux guard", unlatched),
+        ("0.3 Hz, no flux guard", slow),
+    ] {
+        for d_over_r0 in [4.0, 6.0, 8.0, 10.0, 12.0] {
+            let turbulence = TurbulenceSpec {
+                r0_wavelength_m: system.pupil.spec.wavelength_m,
+                ..TurbulenceSpec::default()
+            };
+            let spec = turbulence.screen(&system.pupil.spec, d_over_r0).unwrap();
+            let run = |seed: u64, config| {
+                let run = system
+                    .run(InfinitePhaseScreen::new(&spec, seed).unwrap(), config, &control, &|| ())
+                    .unwrap();
+                (
+                    lantern_loop::eventual_strehl(&run.strehl),
+                    run.lantern_tripped_at.is_some(),
+                    run.guard_frames.any(),
+                )
+            };
+            let single: Vec<f64> = (1..=5).map(|seed| run(seed, Configuration::Single).0).collect();
+            for (name, reconstructor) in [("linear", &linear as &dyn Reconstructor), ("gradient", &gradient)] {
+                let runs: Vec<(f64, bool, bool)> = (1..=5u64)
+                    .map(|seed| run(seed, Configuration::Multi(reconstructor)))
+                    .collect();
+                let differences: Vec<f64> = runs.iter().zip(&single).map(|((s, ..), p)| s - p).collect();
+                let mean = differences.iter().sum::<f64>() / 5.0;
+                let error = (differences.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / 4.0 / 5.0).sqrt();
+                let worst = differences.iter().copied().fold(f64::INFINITY, f64::min);
+                let tripped = runs.iter().filter(|(_, t, _)| *t).count();
+                let guarded = runs.iter().filter(|(.., g)| *g).count();
+                println!(
+                    "{label}, D/r0 {d_over_r0}: pyramid alone {:.3}; {name} {mean:+.3} ({error:.3}), worst {worst:+.3}, the flux guard tripping in {tripped} of 5 runs, a guard acting in {guarded}",
+                    single.iter().sum::<f64>() / 5.0
+                );
+                if label != "shipped" {
+                    continue;
+                }
+                cells += 1;
+                if tripped > 0 {
+                    tripped_cells.push(format!("{name} at D/r0 {d_over_r0}"));
+                }
+                if mean + 2.0 * error < -0.005 {
+                    losing.push(format!("{name} at D/r0 {d_over_r0}: {mean:+.3} ({error:.3})"));
+                }
+            }
+        }
+    }
+    assert!(losing.is_empty(), "cells losing: {losing:?}");
+    assert!(
+        tripped_cells.len() as f64 <= 0.05 * cells as f64,
+        "{} of {cells} cells with a flux-guard trip: {tripped_cells:?}",
+        tripped_cells.len()
+    );
+}
+
 /// Where a halo on the lantern's core biases even its normalised reading (the 30-mode DM at
 /// D/r0 = 12), the lantern path lowers the flux the lantern couples; the flux guard stops it
 /// before the eventual window and the loop ends as the pyramid's.
