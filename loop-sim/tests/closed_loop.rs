@@ -82,12 +82,13 @@ fn loop_linear(model: &LanternModel) -> LinearReconstructor {
     LinearReconstructor::calibrate_reading(model, 0.01, cutoff, PortFlux::Matched).unwrap()
 }
 
-/// The loop's gradient solve: flux-matched and local (no extra starts), started from the linear
-/// reading.
+/// The loop's gradient solve as `lantern loop` sets it: flux-matched and local (no extra starts,
+/// no twin image), started from the linear reading.
 fn loop_gradient_settings() -> lantern_model::gradient_retrieval::GradientSettings {
     lantern_model::gradient_retrieval::GradientSettings {
         flux: PortFlux::Matched,
         extra_starts: 0,
+        twin_image: false,
         ..Default::default()
     }
 }
@@ -496,8 +497,8 @@ fn low_order_dm_halo_table() {
 /// cell's mean, its standard error, its worst run, and the runs in which the flux guard tripped
 /// and in which any guard acted (docs/closed-loop.md, "Where the normalisation stops helping").
 /// It fails today on the trips: no cell loses, because the flux guard sets the lantern aside.
-/// Printed as well, the same without the flux guard and with a 0.3 Hz lantern path without it
-/// (docs/closed-loop.md). About 4 minutes on 2 cores of an AMD EPYC (`cargo test --release -p lantern-loop --test closed_loop
+/// Printed as well: the same without the flux guard, and with a 0.3 Hz lantern path with and
+/// without it (docs/closed-loop.md). 222 s on 2 cores of an AMD EPYC (`cargo test --release -p lantern-loop --test closed_loop
 /// the_lantern_loops_hold_the_30_mode_pyramid -- --ignored --nocapture`).
 #[test]
 #[ignore]
@@ -512,36 +513,49 @@ fn the_lantern_loops_hold_the_30_mode_pyramid_alone_from_d_over_r0_4_to_12() {
         lantern_flux_drop_max: f64::INFINITY,
         ..shipped
     };
-    let slow = ControlSpec {
-        cutoff_hz: 0.3,
-        ..unlatched
-    };
-    let (mut losing, mut tripped_cells, mut cells) = (Vec::new(), Vec::new(), 0usize);
-    for (label, control) in [
+    let controls = [
         ("shipped", shipped),
         ("no flux guard", unlatched),
-        ("0.3 Hz, no flux guard", slow),
-    ] {
-        for d_over_r0 in [4.0, 6.0, 8.0, 10.0, 12.0] {
-            let turbulence = TurbulenceSpec {
-                r0_wavelength_m: system.pupil.spec.wavelength_m,
-                ..TurbulenceSpec::default()
-            };
-            let spec = turbulence.screen(&system.pupil.spec, d_over_r0).unwrap();
-            let run = |seed: u64, config| {
-                let run = system
-                    .run(InfinitePhaseScreen::new(&spec, seed).unwrap(), config, &control, &|| ())
-                    .unwrap();
-                (
-                    lantern_loop::eventual_strehl(&run.strehl),
-                    run.lantern_tripped_at.is_some(),
-                    run.guard_frames.any(),
-                )
-            };
-            let single: Vec<f64> = (1..=5).map(|seed| run(seed, Configuration::Single).0).collect();
+        (
+            "0.3 Hz",
+            ControlSpec {
+                cutoff_hz: 0.3,
+                ..shipped
+            },
+        ),
+        (
+            "0.3 Hz, no flux guard",
+            ControlSpec {
+                cutoff_hz: 0.3,
+                ..unlatched
+            },
+        ),
+    ];
+    let (mut losing, mut tripped_cells, mut cells) = (Vec::new(), Vec::new(), 0usize);
+    for d_over_r0 in [4.0, 6.0, 8.0, 10.0, 12.0] {
+        let turbulence = TurbulenceSpec {
+            r0_wavelength_m: system.pupil.spec.wavelength_m,
+            ..TurbulenceSpec::default()
+        };
+        let spec = turbulence.screen(&system.pupil.spec, d_over_r0).unwrap();
+        let run = |seed: u64, config, control: &ControlSpec| {
+            let run = system
+                .run(InfinitePhaseScreen::new(&spec, seed).unwrap(), config, control, &|| ())
+                .unwrap();
+            (
+                lantern_loop::eventual_strehl(&run.strehl),
+                run.lantern_tripped_at.is_some(),
+                run.guard_frames.any(),
+            )
+        };
+        // The pyramid alone does not read the lantern path's settings.
+        let single: Vec<f64> = (1..=5)
+            .map(|seed| run(seed, Configuration::Single, &shipped).0)
+            .collect();
+        for (label, control) in &controls {
             for (name, reconstructor) in [("linear", &linear as &dyn Reconstructor), ("gradient", &gradient)] {
                 let runs: Vec<(f64, bool, bool)> = (1..=5u64)
-                    .map(|seed| run(seed, Configuration::Multi(reconstructor)))
+                    .map(|seed| run(seed, Configuration::Multi(reconstructor), control))
                     .collect();
                 let differences: Vec<f64> = runs.iter().zip(&single).map(|((s, ..), p)| s - p).collect();
                 let mean = differences.iter().sum::<f64>() / 5.0;
@@ -550,10 +564,10 @@ fn the_lantern_loops_hold_the_30_mode_pyramid_alone_from_d_over_r0_4_to_12() {
                 let tripped = runs.iter().filter(|(_, t, _)| *t).count();
                 let guarded = runs.iter().filter(|(.., g)| *g).count();
                 println!(
-                    "{label}, D/r0 {d_over_r0}: pyramid alone {:.3}; {name} {mean:+.3} ({error:.3}), worst {worst:+.3}, the flux guard tripping in {tripped} of 5 runs, a guard acting in {guarded}",
+                    "{label}, D/r0 {d_over_r0}: pyramid alone {:.3}; {name} {mean:+.3} ({error:.3}), worst {worst:+.3}, the flux guard tripping in {tripped} of 5 runs, a guard (any) acting in {guarded}",
                     single.iter().sum::<f64>() / 5.0
                 );
-                if label != "shipped" {
+                if *label != "shipped" {
                     continue;
                 }
                 cells += 1;
@@ -566,10 +580,10 @@ fn the_lantern_loops_hold_the_30_mode_pyramid_alone_from_d_over_r0_4_to_12() {
             }
         }
     }
-    assert!(losing.is_empty(), "cells losing: {losing:?}");
+    // 5 % of the 10 cells: none may trip.
     assert!(
-        tripped_cells.len() as f64 <= 0.05 * cells as f64,
-        "{} of {cells} cells with a flux-guard trip: {tripped_cells:?}",
+        losing.is_empty() && tripped_cells.len() as f64 <= 0.05 * cells as f64,
+        "cells losing: {losing:?}; {} of {cells} cells with a flux-guard trip: {tripped_cells:?}",
         tripped_cells.len()
     );
 }
