@@ -7,7 +7,7 @@
 
 use lantern_calib::NeuralReconstructor;
 use lantern_loop::{GradientStart, Scenario};
-use lantern_model::model_file::load_model;
+use lantern_model::model_file::{load_model, save_model};
 use serde_json::json;
 
 use super::{Context, Section, figure};
@@ -23,6 +23,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     scenario.lantern.truth_model = Some(ctx.file("bpm_lantern_model.npz"));
     let fitted = load_model(&ctx.file("characterization/fitted_lantern.npz"))?;
     let model = fitted.with_first_modes(super::bpm_stage::SENSED_NOLLS.len())?;
+    let model_for_file = model.clone();
     let network = NeuralReconstructor::load(&ctx.file("nn_BPM.npz"))?;
     let configs: Vec<String> = CONFIGURATIONS.iter().map(|c| c.to_string()).collect();
     let result = study(
@@ -36,6 +37,8 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     )?;
     let dir = ctx.file("loop");
     let matrix = write_study(&dir, &scenario, &configs, &result)?;
+    // The model the stage's reconstructors read, for `lantern loop --model` on other scenarios.
+    save_model(&model_for_file, &dir.join("lantern_model.npz"))?;
     let mut table = format!(
         "| D/r0 at {:.0} nm | at {:.0} nm | {} | sensitivity |\n|---|---|{}---|\n",
         scenario.turbulence.r0_wavelength_m * 1e9,
