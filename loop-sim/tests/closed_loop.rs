@@ -10,7 +10,7 @@ use lantern_loop::pyramid::{ModulatedPyramid, PyramidSpec};
 use lantern_loop::pyramid_calibration::{PyramidCalibrationSpec, PyramidReconstructor};
 use lantern_loop::pyramid_reference::PyramidReference;
 use lantern_loop::scenario::{NcpaSpec, TurbulenceSpec};
-use lantern_loop::turbulence::InfinitePhaseScreen;
+use lantern_loop::turbulence::{InfinitePhaseScreen, ScreenSpec};
 use lantern_model::ideal_lantern::IdealLanternSpec;
 use lantern_model::{Injection, LanternModel, LanternOptics, PortFlux, Reconstructor};
 use num_complex::Complex64 as C64;
@@ -95,12 +95,16 @@ fn loop_gradient_settings() -> lantern_model::gradient_retrieval::GradientSettin
 
 /// A screen of `d_over_r0` at the sensing wavelength.
 fn screen(system: &AoSystem, d_over_r0: f64) -> InfinitePhaseScreen {
+    InfinitePhaseScreen::new(&screen_spec(system, d_over_r0), 7).unwrap()
+}
+
+/// The turbulence of `d_over_r0` given at the sensing wavelength, on `system`'s pupil.
+fn screen_spec(system: &AoSystem, d_over_r0: f64) -> ScreenSpec {
     let turbulence = TurbulenceSpec {
         r0_wavelength_m: system.pupil.spec.wavelength_m,
         ..TurbulenceSpec::default()
     };
-    let spec = turbulence.screen(&system.pupil.spec, d_over_r0).unwrap();
-    InfinitePhaseScreen::new(&spec, 7).unwrap()
+    turbulence.screen(&system.pupil.spec, d_over_r0).unwrap()
 }
 
 #[test]
@@ -533,11 +537,7 @@ fn the_lantern_loops_hold_the_30_mode_pyramid_alone_from_d_over_r0_4_to_12() {
     ];
     let (mut losing, mut tripped_cells, mut cells) = (Vec::new(), Vec::new(), 0usize);
     for d_over_r0 in [4.0, 6.0, 8.0, 10.0, 12.0] {
-        let turbulence = TurbulenceSpec {
-            r0_wavelength_m: system.pupil.spec.wavelength_m,
-            ..TurbulenceSpec::default()
-        };
-        let spec = turbulence.screen(&system.pupil.spec, d_over_r0).unwrap();
+        let spec = screen_spec(&system, d_over_r0);
         let run = |seed: u64, config, control: &ControlSpec| {
             let run = system
                 .run(InfinitePhaseScreen::new(&spec, seed).unwrap(), config, control, &|| ())
@@ -1051,11 +1051,7 @@ fn the_pyramid_alone_holds_a_stationary_strehl_on_the_paper_system() {
     let mean = |s: &[f64]| s.iter().sum::<f64>() / s.len() as f64;
     // Mean Strehl over frames 100..200 and over the last 400, over seeds 1..3.
     let windows = |system: &AoSystem, label: &str| -> (f64, f64) {
-        let turbulence = TurbulenceSpec {
-            r0_wavelength_m: system.pupil.spec.wavelength_m,
-            ..TurbulenceSpec::default()
-        };
-        let spec = turbulence.screen(&system.pupil.spec, 8.0).unwrap();
+        let spec = screen_spec(system, 8.0);
         let (mut early, mut late) = (0.0, 0.0);
         for seed in 1..=3 {
             let run = system
@@ -1221,11 +1217,7 @@ fn the_lanterns_mean_reading_under_the_halo_recovers_the_static_correction() {
     };
     let amplitude = &system.pupil.amplitude;
     for d_over_r0 in [16.0, 32.0] {
-        let turbulence = TurbulenceSpec {
-            r0_wavelength_m: 1.55e-6,
-            ..TurbulenceSpec::default()
-        };
-        let spec = turbulence.screen(&system.pupil.spec, d_over_r0).unwrap();
+        let spec = screen_spec(&system, d_over_r0);
         std::thread::scope(|scope| {
             let runs: Vec<_> = (1..=3u64)
                 .map(|seed| {

@@ -23,7 +23,10 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
     scenario.lantern.truth_model = Some(ctx.file("bpm_lantern_model.npz"));
     let fitted = load_model(&ctx.file("characterization/fitted_lantern.npz"))?;
     let model = fitted.with_first_modes(super::bpm_stage::SENSED_NOLLS.len())?;
-    let model_for_file = model.clone();
+    let dir = ctx.file("loop");
+    // The model the stage's reconstructors read, for `lantern loop --model` on other scenarios.
+    std::fs::create_dir_all(&dir).map_err(|e| CliError::io(&dir, e))?;
+    save_model(&model, &dir.join("lantern_model.npz"))?;
     let network = NeuralReconstructor::load(&ctx.file("nn_BPM.npz"))?;
     let configs: Vec<String> = CONFIGURATIONS.iter().map(|c| c.to_string()).collect();
     let result = study(
@@ -35,10 +38,7 @@ pub fn run(ctx: &Context) -> Result<Section, CliError> {
         &[scenario.lantern.photons],
         true,
     )?;
-    let dir = ctx.file("loop");
     let matrix = write_study(&dir, &scenario, &configs, &result)?;
-    // The model the stage's reconstructors read, for `lantern loop --model` on other scenarios.
-    save_model(&model_for_file, &dir.join("lantern_model.npz"))?;
     let mut table = format!(
         "| D/r0 at {:.0} nm | at {:.0} nm | {} | sensitivity |\n|---|---|{}---|\n",
         scenario.turbulence.r0_wavelength_m * 1e9,
